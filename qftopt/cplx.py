@@ -4,13 +4,16 @@ CasADi has no complex type, so a complex value is carried as a pair of real
 symbols ``(re, im)``. The same operators as for NumPy complex arrays are
 defined, so one formula (an expression tree, a spec function) evaluates with
 NumPy complex arrays and with CasADi pairs alike.
+
+CasADi is not imported here: a CasADi value can only exist once its caller has
+imported casadi, so the NumPy paths (``qftopt check``, the figures) never load it.
 """
 
 from __future__ import annotations
 
 import numbers
+import sys
 
-import casadi as ca
 import numpy as np
 
 
@@ -94,26 +97,32 @@ class Pair:
         return self.re * self.re + self.im * self.im
 
 
-def _dispatch(np_fn, ca_fn):
+def _casadi(*values):
+    """The casadi module if any of ``values`` is a CasADi SX, MX or DM, else None."""
+    ca = sys.modules.get("casadi")
+    if ca is not None and any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in values):
+        return ca
+    return None
+
+
+def _dispatch(np_fn, name: str):
     def fn(x):
-        if isinstance(x, (ca.SX, ca.MX, ca.DM)):
-            return ca_fn(x)
-        return np_fn(x)
+        ca = _casadi(x)
+        return np_fn(x) if ca is None else getattr(ca, name)(x)
 
     return fn
 
 
-_exp = _dispatch(np.exp, ca.exp)
-_cos = _dispatch(np.cos, ca.cos)
-_sin = _dispatch(np.sin, ca.sin)
-_log = _dispatch(np.log, ca.log)
+_exp = _dispatch(np.exp, "exp")
+_cos = _dispatch(np.cos, "cos")
+_sin = _dispatch(np.sin, "sin")
+_log = _dispatch(np.log, "log")
 
 
 def atan2(y, x):
     """Elementwise atan2 for NumPy and CasADi values."""
-    if any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in (y, x)):
-        return ca.atan2(y, x)
-    return np.arctan2(y, x)
+    ca = _casadi(y, x)
+    return np.arctan2(y, x) if ca is None else ca.atan2(y, x)
 
 
 def cexp(z):

@@ -5,7 +5,6 @@ from __future__ import annotations
 from .. import design as dz
 from .. import problem as pb
 from ..report import dumps, format_report
-from ..verify import certify
 
 
 def add_parser(sub):
@@ -17,6 +16,8 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from ..verify import certify
+
     problem = pb.load(args.problem)
     design = dz.resolve(problem, args.design)
     report = certify(problem, design)

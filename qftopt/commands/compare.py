@@ -7,7 +7,6 @@ from .. import family as fam
 from .. import problem as pb
 from ..metrics import design_metrics
 from ..report import dumps
-from ..verify import certify
 
 
 def add_parser(sub):
@@ -21,6 +20,8 @@ def add_parser(sub):
 
 def compare(problem: pb.Problem, designs: list[dz.Design]) -> dict:
     """Certificate and metrics of each design on the same check family and grid."""
+    from ..verify import certify
+
     family = fam.build(problem, problem.grid.check_parameter_points)
     out = []
     for d in designs:

@@ -4,6 +4,8 @@ Writes the QFT figures of a design: plant templates, the bounds with the
 nominal loop, the closed-loop tracking magnitudes and every spec's closed-loop
 function against its bound. ``--paper`` writes the reproductions of the
 founding paper's Figs. 6-8 instead of the plain bounds and tracking figures.
+The functions that draw import :mod:`qftopt.plots` (matplotlib) and the
+certifier themselves, so that building the parser stays cheap.
 """
 
 from __future__ import annotations
@@ -16,12 +18,11 @@ import numpy as np
 from .. import design as dz
 from .. import expr as ex
 from .. import family as fam
-from .. import plots, qft
 from .. import problem as pb
+from .. import qft
 from .. import specs as sp
 from ..errors import ProblemError
 from ..lti import TF
-from ..verify import certify
 
 FIGURE_FREQUENCIES = (0.5, 1, 2, 5, 10, 20, 50, 100)  # rad/s, when the problem has more than 10
 # The paper's loop-shaping sequence (Fig. 7 a-c) and prefilter sequence (Fig. 8 a-b); the last panel is the design.
@@ -91,6 +92,8 @@ def _nominal_loop(problem, family, controller: TF, w):
 
 def _worst(spec, result, family, design) -> tuple[float, float, str, bool]:
     """(w, |f|, label) of the certifier's worst point, evaluated on the named plant."""
+    from .. import plots
+
     at = result.at
     rows = np.nonzero([family.model_name(r) == at["plant"] and all(
         np.isclose(v, family.values[k][r], rtol=1e-9) for k, v in at["parameters"].items())
@@ -108,6 +111,8 @@ def _describe(tf: TF) -> str:
 
 
 def _grid_of(n: int):
+    from .. import plots
+
     fig, axes = plots.new_figure((n + 1) // 2, min(n, 2), size=(7.5, 5.5))
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
@@ -117,6 +122,9 @@ def _grid_of(n: int):
 def build_figures(problem: pb.Problem, design: dz.Design, w: np.ndarray, paper: bool = False,
                   phase_step: float = qft.DEFAULT_PHASE_STEP, progress=_say) -> tuple[dict, qft.BoundSet]:
     """All figures, name -> Figure, and the bounds they show (with their computation time)."""
+    from .. import plots
+    from ..verify import certify
+
     family = fam.build(problem)
     figs = {}
     progress(f"{family.size} plants, {w.size} frequencies: templates")
@@ -181,6 +189,8 @@ def build_figures(problem: pb.Problem, design: dz.Design, w: np.ndarray, paper: 
 
 
 def run(args) -> int:
+    from .. import plots
+
     problem = pb.load(args.problem)
     design = dz.resolve(problem, args.design)
     if not args.phase_step > 0 or not np.isclose(360.0 / args.phase_step, round(360.0 / args.phase_step)):
