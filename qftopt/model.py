@@ -74,10 +74,17 @@ class Spec:
 
 @dataclass(frozen=True)
 class Grid:
+    """Frequency grids (rad/s), parameter points per parameter, and the stability margin.
+
+    ``min_decay`` (rad/s): a closed loop counts as stable only if every pole has real part <= -min_decay.
+    A problem file's default is 1e-3 times the lowest design frequency (:func:`qftopt.problem.from_dict`).
+    """
+
     design: tuple[float, ...]
     check: tuple[float, ...]
     parameter_points: int
     check_parameter_points: int
+    min_decay: float = 0.0
 
 
 @dataclass(frozen=True)

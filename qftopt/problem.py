@@ -34,6 +34,7 @@ from .model import (
 
 MAX_FREQUENCIES = 200_000  # per grid
 MAX_PLANTS = 2_000_000  # in the check family
+MIN_DECAY = 1e-3  # default grid.min_decay, relative to the lowest design frequency
 
 __all__ = ["OBJECTIVES", "SPEC_KINDS", "Grid", "Objective", "Parameter", "PlantModel", "Problem", "ProblemError",
            "Reference", "Spec", "Structure", "from_dict", "load"]
@@ -248,8 +249,9 @@ def _frequencies(data: Any, f: str) -> tuple[float, ...]:
 
 
 def _grid(data: Any) -> tuple[Grid, str | None]:
-    t = _Table(data, "grid", {"design", "check", "parameter_points", "check_parameter_points", "nominal_plant"},
-               {"design"})
+    """``[grid]``; ``min_decay`` (rad/s, >= 0) defaults to MIN_DECAY times the lowest design frequency."""
+    t = _Table(data, "grid", {"design", "check", "parameter_points", "check_parameter_points", "nominal_plant",
+                              "min_decay"}, {"design"})
     design = _frequencies(t.get("design"), "grid.design")
     check = _frequencies(t.get("check"), "grid.check") if "check" in t.data else tuple(
         np.geomspace(design[0] / 10, design[-1] * 10, 4000).tolist())
@@ -260,7 +262,8 @@ def _grid(data: Any) -> tuple[Grid, str | None]:
     if cpp < pp:
         raise ProblemError(t.field("check_parameter_points"), "must be at least parameter_points")
     nominal = t.string("nominal_plant") if "nominal_plant" in t.data else None
-    return Grid(design, check, pp, cpp), nominal
+    min_decay = t.number("min_decay", MIN_DECAY * design[0], nonneg=True)
+    return Grid(design, check, pp, cpp, min_decay), nominal
 
 
 def _check_family_size(plants: list[PlantModel], parameters: list[Parameter], grid: Grid) -> None:

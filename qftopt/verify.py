@@ -1,9 +1,11 @@
-"""Independent certification of a design on the dense grid and the full plant set.
+"""Independent certification of a design over the whole parameter box.
 
-The certifier shares the formulas (expression trees, :mod:`qftopt.specs`) with
-the NLP but nothing of its working set: it always evaluates every plant of
-the check family at every check frequency, then refines the worst points
-between grid frequencies, and computes the closed-loop poles of every plant.
+The certifier shares the formulas (expression trees, :mod:`qftopt.specs`) with the NLP but nothing of
+its working set. It evaluates every plant of the check family at every check frequency, refines the
+worst points between grid frequencies, and then searches the parameter box between the grid's plants
+(:mod:`qftopt.boxsearch`): a design is certified only if the worst point of the box holds. It takes the
+closed-loop poles of every grid plant and of every plant that the box search returns, and a closed
+loop counts as stable only if every pole has real part <= -``problem.grid.min_decay``.
 """
 
 from __future__ import annotations
@@ -14,13 +16,14 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from . import boxsearch as bx
 from . import family as fam
-from . import specs as sp
 from .design import Design
+from .lti import TF
 from .poly import NotRational
 from .problem import Problem
 
-CHUNK = 256  # plants per block: bounds memory at CHUNK * n_freq complex values per array
+CHUNK = 256  # plants per block of the pole computation
 TOLERANCE = 1e-9  # relative (magnitude specs) or dB (tracking); absorbs round-off where |T| = bounds = 1 at DC
 RESOLVE = 5.0  # a closed-loop pole with |Re p| < RESOLVE * (grid spacing at Im p) is a resonance to search
 MAX_WINDOWS = 400  # at most this many resonance windows (the least damped first)
@@ -28,27 +31,40 @@ MAX_WINDOWS = 400  # at most this many resonance windows (the least damped first
 
 @dataclass
 class SpecResult:
+    """One spec's certificate. ``worst``/``at`` are the overall worst, the larger of the grid's and the box's.
+
+    Values are max |f| (constant bound), max |f|/|W| (frequency-weighted bound) or the max dB excess
+    (tracking); a location is ``{"plant": model name, "parameters": {name: value}, "frequency": rad/s}``.
+    """
+
     kind: str
     name: str
-    worst: float  # max |f| (constant bound), max |f|/|W| (weighted bound) or max dB excess (tracking)
+    worst: float
     bound: float
     ok: bool
     margin_db: float  # positive: inside the bound by that much
     at: dict
+    grid_worst: float  # over the check family, refined between grid frequencies
+    grid_at: dict
+    box_worst: float | None = None  # over the parameter box; None when the box search is off
+    box_at: dict | None = None
 
 
 @dataclass
 class Report:
     ok: bool
-    stable: bool
+    stable: bool  # every closed-loop pole (grid plants and box-search plants) has real part <= -min_decay
     max_closed_loop_real_part: float
-    unstable_plants: int
+    unstable_plants: int  # plants (grid and box search) with a pole of real part > -min_decay; -1: not computed
     specs: list[SpecResult]
     n_plants: int
     n_frequencies: int
     seconds: float
     prefilter_stable: bool = True
     notes: list[str] = field(default_factory=list)
+    min_decay: float = 0.0  # rad/s
+    slowest_pole: dict | None = None  # {"real", "imag", "plant", "parameters"}: the pole of largest real part
+    box: dict | None = None  # {"searches", "plants", "seconds"} of the box search; None when it is off
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -57,31 +73,15 @@ class Report:
         return [r for r in self.specs if not r.ok]
 
 
-def _loop(family: fam.PlantFamily, design: Design, w: np.ndarray, rows: np.ndarray, H: np.ndarray | None,
-          with_disturbance: bool) -> sp.Loop:
-    prob = family.problem
-    H = prob.sensor_response(w) if H is None else H
-    return sp.Loop(
-        P=family.response(w, "tf", rows),
-        G=design.controller.freqresp(w),
-        F=design.prefilter.freqresp(w),
-        H=H,
-        Pd=family.response(w, "disturbance", rows) if with_disturbance else None,
-    )
-
-
-def _violation(spec, loop: sp.Loop, w: np.ndarray, constants) -> np.ndarray:
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        value = sp.closed_loop(spec.kind, loop)
-    return sp.violation(spec, value, w, constants)
-
-
-def spec_values(spec, family: fam.PlantFamily, design: Design, w: np.ndarray, rows: np.ndarray,
+def spec_values(spec, family: fam.PlantFamily, design, w: np.ndarray, rows: np.ndarray,
                 H: np.ndarray | None = None) -> np.ndarray:
-    """Violation (see :func:`qftopt.specs.violation`) for ``rows`` x ``w``, shape (n_rows, n_freq)."""
+    """Excess (:func:`qftopt.boxsearch.excess`) for ``rows`` x ``w``, shape (n_rows, n_freq).
+
+    ``design`` is a :class:`Design` or a pair of callables ``(G, F)`` (see :class:`qftopt.boxsearch.Responses`).
+    """
     w = np.atleast_1d(w)
-    loop = _loop(family, design, w, rows, H, spec.kind == "disturbance")
-    return _violation(spec, loop, w, family.problem.constants)
+    loop = bx.grid_loop(family, bx.Responses.of(design), w, rows, H, spec.kind == "disturbance")
+    return bx.excess(spec, loop, w, family.problem.constants)
 
 
 def _to_reported(spec, excess: float) -> tuple[float, float, float]:
@@ -97,63 +97,85 @@ def _to_reported(spec, excess: float) -> tuple[float, float, float]:
 
 
 def certify(problem: Problem, design: Design, family: fam.PlantFamily | None = None,
-            frequencies: np.ndarray | None = None, progress=None) -> Report:
-    """Check every spec over every plant of the check family at every check frequency.
+            frequencies: np.ndarray | None = None, progress=None, box: bool = True) -> Report:
+    """Check every spec over the check family at every check frequency, then over the parameter box.
 
     Parameters
     ----------
     family : the plant set (default: the problem's check family, ``check_parameter_points``).
-    frequencies : rad/s (default: the problem's check grid).
+    frequencies : rad/s, increasing (default: the problem's check grid); their range bounds the box search.
     progress : optional callable(str) for long runs.
+    box : also search the parameter box between the grid's plants (:func:`qftopt.boxsearch.search`) and take
+        the closed-loop poles of the plants it returns; the design is certified only if the box's worst holds.
     """
     t0 = time.perf_counter()
     family = family or fam.build(problem, problem.grid.check_parameter_points)
     w = np.asarray(problem.grid.check if frequencies is None else frequencies, dtype=float)
-    H = problem.sensor_response(w)
-    n = family.size
-    best = [(-np.inf, 0, 0) for _ in problem.specs]  # (excess, row, freq index)
-    row_worst = np.full((len(problem.specs), n), -np.inf)
-    for start in range(0, n, CHUNK):
-        rows = np.arange(start, min(n, start + CHUNK))
-        loop = _loop(family, design, w, rows, H, any(s.kind == "disturbance" for s in problem.specs))
-        for k, spec in enumerate(problem.specs):
-            v = _violation(spec, loop, w, problem.constants)
-            v = np.where(np.isnan(v), np.inf, v)  # a nan means a pole on the axis: never passes
-            row_worst[k, rows] = v.max(axis=1)
-            i, j = np.unravel_index(np.argmax(v), v.shape)
-            if v[i, j] > best[k][0]:
-                best[k] = (float(v[i, j]), int(rows[i]), int(j))
-        if progress:
-            progress(f"checked {rows[-1] + 1}/{n} plants")
-    stable, max_re, n_unstable, notes, windows = _stability(family, design, w)
+    responses = bx.Responses.of(design)
+    min_decay = problem.grid.min_decay
+    row_max, row_arg = bx.scan(problem, family, responses, w, progress)
+    poles = _poles(family, design.controller, min_decay, w)
+    grid = [_grid_worst(spec, family, design, w, row_max[k], row_arg[k], poles.windows)
+            for k, spec in enumerate(problem.specs)]
+    found = bx.search(problem, responses, family, w, row_max, row_arg, extra=grid) if box else None
+    notes = list(poles.notes)
+    if found is not None and poles.rational:
+        extra = _poles(found.plants, design.controller, min_decay)
+        if extra.unstable:
+            where = extra.slowest or {"plant": "?", "parameters": {}}
+            params = ", ".join(f"{k}={v:.4g}" for k, v in where["parameters"].items())
+            notes.append(f"{extra.unstable} of {found.plants.size} plants of the box search between grid points "
+                         f"have a pole with real part > -{min_decay:.3g}, e.g. {where['plant']} ({params})")
+        poles = poles.join(extra)
     results = []
     for k, spec in enumerate(problem.specs):
-        excess, row, j = best[k]
-        wk = w[j]
-        if np.isfinite(excess):
-            for r in np.argsort(row_worst[k])[-3:]:
-                e2, w2 = _refine(spec, family, design, w, int(r))
-                if e2 > excess:
-                    excess, row, wk = e2, int(r), w2
-            for r, lo, hi in windows:  # a peak narrower than the grid, in a plant not worst on the grid
-                e2, w2 = _refine_window(spec, family, design, r, lo, hi, excess)
-                if e2 > excess:
-                    excess, row, wk = e2, r, w2
-        worst, bound, margin = _to_reported(spec, excess)
+        g = grid[k]
+        b = None if found is None else max([g, *found.maxima[k][:1]], key=lambda p: p.excess)  # g is a box point
+        top = g if b is None else b
+        worst, bound, margin = _to_reported(spec, top.excess)
         results.append(SpecResult(
             kind=spec.kind, name=spec.label, worst=float(worst), bound=float(bound),
-            ok=bool(excess <= TOLERANCE), margin_db=float(margin),
-            at={"plant": family.model_name(row), "parameters": family.parameters_of(row), "frequency": float(wk)},
+            ok=bool(top.excess <= TOLERANCE), margin_db=float(margin), at=_at(problem, top),
+            grid_worst=float(_to_reported(spec, g.excess)[0]), grid_at=_at(problem, g),
+            box_worst=None if b is None else float(_to_reported(spec, b.excess)[0]),
+            box_at=None if b is None else _at(problem, b),
         ))
     f_stable = bool(np.all(design.prefilter.poles.real < 0))
     if not f_stable:
         notes.append("the prefilter has a pole in the closed right half-plane")
+    stable = poles.stable
     return Report(
         ok=bool(all(r.ok for r in results) and stable and f_stable),
-        stable=stable, max_closed_loop_real_part=max_re, unstable_plants=n_unstable, specs=results,
-        n_plants=n, n_frequencies=int(w.size), seconds=time.perf_counter() - t0,
-        prefilter_stable=f_stable, notes=notes,
+        stable=stable, max_closed_loop_real_part=poles.max_re, unstable_plants=poles.unstable, specs=results,
+        n_plants=family.size, n_frequencies=int(w.size), seconds=time.perf_counter() - t0,
+        prefilter_stable=f_stable, notes=notes, min_decay=float(min_decay), slowest_pole=poles.slowest,
+        box=None if found is None else {"searches": found.searches, "plants": found.plants.size,
+                                        "seconds": found.seconds},
     )
+
+
+def _at(problem: Problem, p: bx.BoxPoint) -> dict:
+    return {"plant": problem.plants[p.model].name, "parameters": dict(p.parameters), "frequency": float(p.frequency)}
+
+
+def _grid_worst(spec, family, design, w, row_max, row_arg, windows) -> bx.BoxPoint:
+    """The worst point of the grid plants, refined in frequency.
+
+    The worst grid pair, then a bounded search around the three worst plants and in the resonance windows
+    (peaks narrower than the grid, in plants not worst on the grid).
+    """
+    row = int(np.argmax(row_max))
+    excess, wk = float(row_max[row]), float(w[row_arg[row]])
+    if np.isfinite(excess):
+        for r in np.argsort(row_max)[-3:]:
+            e2, w2 = _refine(spec, family, design, w, int(r))
+            if e2 > excess:
+                excess, row, wk = e2, int(r), w2
+        for r, lo, hi in windows:
+            e2, w2 = _refine_window(spec, family, design, r, lo, hi, excess)
+            if e2 > excess:
+                excess, row, wk = e2, r, w2
+    return bx.BoxPoint(int(family.model[row]), family.parameters_of(row), wk, excess)
 
 
 def _finite(v: float) -> float:
@@ -179,7 +201,6 @@ def _refine_window(spec, family, design, row: int, lo: float, hi: float, beat: f
     """Maximise the excess of one plant on [lo, hi] rad/s: 41 samples, then a bounded search if it beats ``beat``."""
     local = np.linspace(lo, hi, 41)
     v = spec_values(spec, family, design, local, np.array([row]))[0]
-    v = np.where(np.isnan(v), np.inf, v)
     j = int(np.argmax(v))
     if not v[j] > beat or not np.isfinite(v[j]):
         return float(v[j]), float(local[j])
@@ -204,17 +225,50 @@ def _resonances(poles: np.ndarray, rows: np.ndarray, w: np.ndarray) -> list[tupl
                     np.maximum(w[0], om[flag] - half).tolist(), np.minimum(w[-1], om[flag] + half).tolist()))
 
 
-def _stability(family: fam.PlantFamily, design: Design, w: np.ndarray):
-    """(stable, largest real part, number of unstable loops, notes, resonance windows (row, lo, hi))."""
-    windows = []
+@dataclass
+class _Poles:
+    """The closed-loop poles of a set of plants against the rule Re p <= -min_decay."""
+
+    max_re: float  # the largest real part (nan if poles could not be computed)
+    unstable: int  # plants with a pole of real part > -min_decay (-1: not computed)
+    slowest: dict | None  # the pole of largest real part and its plant
+    windows: list = field(default_factory=list)  # (row, lo, hi): resonance windows to refine
+    notes: list = field(default_factory=list)
+    rational: bool = True
+
+    @property
+    def stable(self) -> bool:
+        return self.rational and self.unstable == 0
+
+    def join(self, other: _Poles) -> _Poles:
+        slow = max((p for p in (self.slowest, other.slowest) if p), key=lambda p: p["real"], default=None)
+        return _Poles(float(np.max([self.max_re, other.max_re])), self.unstable + other.unstable, slow, self.windows,
+                      self.notes + other.notes, self.rational and other.rational)
+
+
+def _poles(family: fam.PlantFamily, controller: TF, min_decay: float, w: np.ndarray | None = None) -> _Poles:
+    """Roots of 1 + G P H for every plant of ``family``; with ``w``, also the resonance windows on that grid."""
+    if family.size == 0:
+        return _Poles(-np.inf, 0, None)
+    maxre = np.empty(family.size)
+    windows, slow = [], (-np.inf, 0, 0j)  # (real part, row, pole)
     try:
-        maxre = np.empty(family.size)
         for start in range(0, family.size, CHUNK):
             rows = np.arange(start, min(family.size, start + CHUNK))
-            poles = fam.closed_loop_poles(family, design.controller, rows)
-            maxre[rows] = np.nanmax(poles.real, axis=1)
-            windows += _resonances(poles, rows, w)
+            poles = fam.closed_loop_poles(family, controller, rows)
+            re = np.where(np.isnan(poles.real), -np.inf, poles.real)
+            none = np.all(np.isnan(poles.real), axis=1) & (poles.shape[1] > 0)  # the zero polynomial: ill-posed
+            maxre[rows] = np.where(none, np.nan, re.max(axis=1, initial=-np.inf))
+            i, j = np.unravel_index(np.argmax(re), re.shape) if re.size else (0, 0)
+            if re.size and re[i, j] > slow[0]:
+                slow = (float(re[i, j]), int(rows[i]), complex(poles[i, j]))
+            if w is not None:
+                windows += _resonances(poles, rows, w)
     except NotRational:
-        return False, float("nan"), -1, ["closed-loop poles need rational plants: a delay cannot be certified"], []
+        note = "closed-loop poles need rational plants: a delay cannot be certified"
+        return _Poles(float("nan"), -1, None, notes=[note], rational=False)
     windows = [(int(r), lo, hi) for _, r, lo, hi in sorted(windows)[:MAX_WINDOWS]]
-    return bool(np.all(maxre < 0)), float(np.max(maxre)), int(np.sum(maxre >= 0)), [], windows
+    slowest = None if not np.isfinite(slow[0]) else {
+        "real": slow[0], "imag": abs(slow[2].imag), "plant": family.model_name(slow[1]),
+        "parameters": family.parameters_of(slow[1])}
+    return _Poles(float(np.max(maxre)), int(np.sum(~(maxre <= -min_decay))), slowest, windows)
