@@ -260,7 +260,7 @@ def test_convex_prefilter_places_every_plant_between_the_tracking_bounds(pump):
     from test_verify_paper import T_L, T_U, USES, H, paper_grid
 
     from qftopt import family as fam
-    from qftopt.synth.prefilter import centred_prefilter
+    from qftopt.synth.prefilter import fit_prefilter
     from qftopt.synth.screen import Screen
     from qftopt.synth.start import reference_point
 
@@ -268,8 +268,9 @@ def test_convex_prefilter_places_every_plant_between_the_tracking_bounds(pump):
     x0 = reference_point(pump, lay)
     x0[lay.names().index("F.zero_pair[0].frequency")] = np.log(30.0)  # a prefilter that misplaces the spread
     screen = Screen(pump, fam.build(pump), np.geomspace(1e-3, 1e4, 200))
-    x = centred_prefilter(pump, lay, screen, x0)
-    assert x is not None
+    fit = fit_prefilter(pump, lay, screen, x0)
+    assert fit is not None and fit[1] > 0
+    x = fit[0]
     w = np.asarray(pump.grid.design)
     s = 1j * w[None, :]
     G = lay.controller.to_tf(x).freqresp(w)

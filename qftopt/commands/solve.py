@@ -6,12 +6,15 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .. import problem as pb
 from ..errors import ProblemError
 from ..metrics import design_metrics
 from ..report import dumps, format_report
-from ..synth import Solution, solve
+
+if TYPE_CHECKING:
+    from ..synth import Solution
 
 
 def add_parser(sub):
@@ -19,7 +22,8 @@ def add_parser(sub):
     p.add_argument("problem", help="problem file (TOML)")
     p.add_argument("-o", "--output", default="design.json", help="where to write the design (default design.json)")
     p.add_argument("--json", action="store_true", help="print the design file's content as JSON")
-    p.add_argument("--starts", type=int, default=2, help="initial designs; the reference is the first (default 2)")
+    p.add_argument("--starts", type=int, default=4,
+                   help="NLP starts: the reference (when its structure matches), then the global stage's best (default 4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--jobs", type=int, default=2, help="worker processes for the starts (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
@@ -72,6 +76,8 @@ def run(args) -> int:
         raise ProblemError("--starts", "must be at least 1")
     if args.jobs < 1:
         raise ProblemError("--jobs", "must be at least 1")
+    from ..synth import solve
+
     problem = _override_objective(pb.load(args.problem), args)
     sol = solve(problem, starts=args.starts, seed=args.seed, jobs=args.jobs, progress=_progress(args.quiet))
     data = solution_dict(problem, sol, args)
@@ -102,6 +108,9 @@ def run(args) -> int:
         return 0
     print(f"{sol.status}: no certified design for {problem.name}")
     for b in sol.binding:
+        if "reason" in b:
+            print(f"  binding: {b['spec']}: {b['reason']}")
+            continue
         params = ", ".join(f"{k}={v:.3g}" for k, v in b["parameters"].items())
         print(f"  binding: {b['spec']} at {b['plant']} ({params}), {b['frequency']:.4g} rad/s, excess {b['excess']:.3g}")
     return 1

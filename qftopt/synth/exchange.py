@@ -18,13 +18,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..problem import Problem
-from . import nlp
+from . import nlp, nyquist
 from .screen import RowWorst, Screen, block_data
 from .structure import Layout
 
 MARGIN_DB = 0.02  # NLP constraints hold with 0.02 dB to spare
 MARGIN = 2 * np.log(10 ** (MARGIN_DB / 20))  # the same in log-squared units
 MAX_ROUNDS = 15
+MAX_FAILURES = 3  # a round that stops at IPOPT's iteration cap continues from its last iterate, this often in a row
 ADD_PER_SPEC = 8  # new plants per violated spec and round
 INITIAL_ROWS_PER_SPEC = 3
 DIVERGED = 0.25  # a start whose design destabilises this fraction of the family is abandoned
@@ -127,17 +128,17 @@ def initial_working_set(problem: Problem, screen: Screen, layout: Layout, x0: np
     if problem.objective.minimize == "noise_effort":
         for r in nominal_rows:
             ws.add(ws.noise, [r] * w.size, w)
-    if nyquist_applies(screen, layout, x0):
+    if nyquist_applies(screen, layout):
         for r in nominal_rows:
             ws.add(ws.nyquist, [r] * w.size, w)
         ws.add(ws.nyquist, corner_rows, corner_w)
     return ws
 
 
-def nyquist_applies(screen: Screen, layout: Layout, x0: np.ndarray) -> bool:
-    """The Nyquist condition is used when every loop starts with phase above -180 degrees at x0."""
-    start = screen.phase_ph[:, 0] + layout.controller.phase(x0, screen.w[0])
-    return bool(np.all(start > -np.pi + 0.05))
+def nyquist_applies(screen: Screen, layout: Layout) -> bool:
+    """The Nyquist condition is used when it holds for every controller of the structure
+    (open-loop stable plants, at most one integrator, a loop phase that starts above -180 degrees)."""
+    return nyquist.applies(screen.family, layout.controller.structure.integrators, float(screen.w[0]))
 
 
 def _blocks(problem: Problem, screen: Screen, ws: WorkingSet) -> list[nlp.SpecBlock]:
@@ -164,6 +165,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
     rounds: list[Round] = []
     x = np.asarray(x0, dtype=float)
     nres = None
+    failures = 0
     for index in range(MAX_ROUNDS):
         warm = (nres.lam_g, nres.lam_x) if nres is not None and nres.success else None
         nres = nlp.solve(layout, _blocks(problem, screen, ws), x, obj.minimize, margin=MARGIN,
@@ -174,7 +176,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
         excess = screen.excess(layout, xd)
         worst = [e.worst for e in excess]
         maxre = screen.max_real_part(layout.controller.to_tf(xd))
-        unstable = np.nonzero(~(maxre < 0))[0]
+        unstable = np.nonzero(~(maxre <= -problem.grid.min_decay))[0]
         if progress:
             for k, e in enumerate(excess):
                 if worst[k] > 0:
@@ -193,11 +195,18 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
                      f"{'stable' if unstable.size == 0 else f'{unstable.size} unstable'}, working set "
                      f"{rounds[-1].pairs} pairs / {rounds[-1].plants} plants")
         if max(worst) <= 0 and unstable.size == 0 and not noise_added:
-            return StartResult(start, "certified", x, nres.objective, rounds, [], time.perf_counter() - t_start)
-        if nres.status == "Infeasible_Problem_Detected" or (added == 0 and not noise_added):
+            box_added = _add_box_violators(problem, screen, layout, xd, ws, excess)
+            if not box_added:
+                return StartResult(start, "certified", x, nres.objective, rounds, [], time.perf_counter() - t_start)
+            added += box_added
+            if progress:
+                progress(f"start {start} round {index}: the grid passes; the box search adds {box_added} plants "
+                         f"between grid points")
+        if nres.status == "Infeasible_Problem_Detected" or (added == 0 and not noise_added and nres.success):
             break
-        if not nres.success and index == 0:
-            break  # the start did not reach a KKT point even on the first working set: abandon it
+        failures = 0 if nres.success else failures + 1
+        if failures >= MAX_FAILURES or not np.all(np.isfinite(x)):
+            break  # IPOPT stopped short (iteration cap) in several rounds in a row: abandon the start
         if unstable.size > DIVERGED * screen.family.size:
             break  # the iterates left the stable region for much of the family: abandon the start
     status = "infeasible" if nres is not None and nres.status == "Infeasible_Problem_Detected" else "not converged"
@@ -227,6 +236,23 @@ def _add_violators(problem, screen, layout, x, ws, excess, unstable) -> int:
     return added
 
 
+def _add_box_violators(problem, screen, layout, x, ws, excess) -> int:
+    """The exchange over the continuous parameter box: the local maxima of each spec's excess between
+    grid points (:func:`qftopt.boxsearch.box_worst`) that violate it join the screen and the working set."""
+    from ..boxsearch import box_worst
+
+    G = lambda w: layout.controller.evaluate(x, 1j * np.asarray(w))
+    F = lambda w: layout.prefilter.evaluate(x, 1j * np.asarray(w))
+    found = box_worst(problem, (G, F), family=screen.family, frequencies=screen.w,
+                      row_worst=[(e.max, e.arg) for e in excess])
+    points = [(k, p) for k, pts in enumerate(found) for p in pts[:ADD_PER_SPEC]]
+    if not points:
+        return 0
+    values = {q.name: np.array([p.parameters.get(q.name, q.nominal) for _, p in points]) for q in problem.parameters}
+    rows = screen.add_plants(np.array([p.model for _, p in points]), values)
+    return sum(ws.add(k, [r], [p.frequency]) for (k, p), r in zip(points, rows))
+
+
 def _add_noise(problem, screen, layout, x, ws) -> bool:
     """For minimize = noise_effort: add the dense peak if the epigraph variable is below it."""
     if problem.objective.minimize != "noise_effort":
@@ -246,7 +272,7 @@ def _binding(problem: Problem, screen: Screen, excess: list[RowWorst], maxre: np
         if e.worst > 0:
             out.append({"spec": spec.label, "plant": fam.model_name(i), "parameters": fam.parameters_of(i),
                         "frequency": float(screen.w[j]), "excess": e.worst})
-    if np.any(~(maxre < 0)):
+    if np.any(~(maxre <= -problem.grid.min_decay)):
         i = int(np.argmax(np.where(np.isnan(maxre), np.inf, maxre)))
         out.append({"spec": "closed-loop stability", "plant": fam.model_name(i), "parameters": fam.parameters_of(i),
                     "frequency": float("nan"), "excess": float(maxre[i])})

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..cplx import _exp, _log
+from ..family import PlantFamily
 
 A = 5.0
 BETA = 20.0  # 1/rad: the step is about 0.1 rad (6 degrees) wide
@@ -37,3 +38,67 @@ def limit(v):
 def excess(log_l2, v):
     """Violation of the condition (> 0 fails)."""
     return log_l2 - limit(v)
+
+
+def applies(family: PlantFamily, controller_integrators: int, w_min: float) -> bool:
+    """Whether the rule above holds for every loop of ``family`` with any controller of the structure.
+
+    It needs open-loop plants with no pole in the open right half-plane, at most one integrator
+    in the loop (plant poles at the origin plus the controller's), and a loop phase that starts
+    above -180 degrees: the plant-sensor phase at ``w_min`` (rad/s) above -180 + 90 n_i degrees,
+    the controller's integrators taking 90 degrees each (its other corners start at 0 degrees).
+    Delay plants are decided on their phase alone (a delay adds no poles).
+    """
+    from ..poly import NotRational, scaled_roots
+
+    try:
+        _, den = family.polynomials()
+    except NotRational:
+        origin = 0
+    else:
+        poles = scaled_roots(den)
+        scale = np.nanmax(np.abs(np.where(np.isfinite(poles), poles, 0)), axis=1, initial=1.0)
+        tiny = 1e-9 * np.maximum(scale, 1.0)[:, None]
+        at_origin = np.abs(poles) <= tiny
+        if np.any(np.where(at_origin, False, poles.real > 1e-12 * np.maximum(scale, 1.0)[:, None])):
+            return False
+        origin = int(np.max(np.sum(at_origin, axis=1)))
+    if origin + controller_integrators > 1:
+        return False
+    ph = np.angle(family.response(np.array([w_min]))[:, 0] * family.problem.sensor_response(np.array([w_min])))
+    return bool(np.all(ph - 0.5 * np.pi * controller_integrators > -np.pi + 0.05))
+
+
+def forbidden_gains(phase: np.ndarray, mag_db: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gains (dB) that make the loop g L1 unstable, for loops where :func:`applies` holds.
+
+    Parameters
+    ----------
+    phase : (n, n_freq) continuous phase of L1 in degrees along an increasing frequency grid from
+        near 0 rad/s (starting above -180).
+    mag_db : (n, n_freq) 20 log10 |L1|.
+
+    Returns
+    -------
+    lo, hi : (n, n_cross) dB, nan-padded forbidden intervals of 20 log10 g.
+
+    Each passage of the phase through -180 - 360 k is a crossing of the negative real axis, left
+    of -1 once g |L1| > 1. A falling phase crosses upwards (+1), a rising one downwards (-1);
+    with no open-loop poles in the right half-plane the closed loop is stable exactly when the
+    active crossings sum to zero (the mirror image at negative frequencies doubles the count).
+    """
+    k = np.floor((phase + 180.0) / 360.0)
+    dk = k[:, 1:] - k[:, :-1]
+    level = -180.0 + 360.0 * np.maximum(k[:, 1:], k[:, :-1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.clip((phase[:, :-1] - level) / (phase[:, :-1] - phase[:, 1:]), 0.0, 1.0)
+    at = mag_db[:, :-1] + f * (mag_db[:, 1:] - mag_db[:, :-1])
+    threshold = np.where(dk != 0, -at, np.inf)
+    order = np.argsort(threshold, axis=1)
+    t = np.take_along_axis(threshold, order, 1)
+    net = np.cumsum(np.take_along_axis(-dk, order, 1), axis=1)
+    width = int(np.max(np.sum(dk != 0, axis=1), initial=0))
+    t, net = t[:, :width], net[:, :width]
+    nxt = np.concatenate([t[:, 1:], np.full((t.shape[0], 1), np.inf)], axis=1)
+    bad = (net != 0) & np.isfinite(t)
+    return np.where(bad, t, np.nan), np.where(bad, nxt, np.nan)

@@ -1,74 +1,176 @@
-"""A convex prefilter step (cvxpy): the prefilter numerator that best centres the tracking spread.
+"""A convex prefilter step (cvxpy): the prefilter that best centres the tracking spread.
 
-With the controller G and the prefilter's poles fixed, the tracking spec asks at each
-frequency that
+With the controller G fixed, the tracking spec asks at each frequency that
 
     |T_L| / min_i |T0_i|  <=  |F(jw)|  <=  |T_U| / max_i |T0_i|,     T0_i = G P_i / (1 + G P_i H).
 
-With F = N/D in Bode form (N(0) = D(0) = 1), |N(jw)|^2 = R(w^2) is a polynomial in x = w^2
-whose coefficients enter linearly, so "R between the two curves times |D|^2, with the largest
-relative margin t" is a linear program in (R's coefficients, t). A spectral factorisation of
-R gives the minimum-phase numerator. The result is used to place the prefilter zeros of a
-start design; the NLP then refines G and F jointly.
+With F = N/D in Bode form (N(0) = dc gain, D(0) = 1), R(x) = |N(jw)|^2 (or |D(jw)|^2) is a
+polynomial in x = w^2 whose coefficients enter linearly. With the other side fixed, "R between
+the two curves, with the largest relative margin t" is a linear program in (R's coefficients, t);
+each row is normalised by its own curve, so every row is O(1). A prefilter with zeros gets its
+numerator this way for each of a few quasi-random pole placements (the best margin wins); an
+all-pole prefilter gets its denominator directly. A bound on lim s^r F (``max_hf_gain``) is one
+more linear row. Spectral factorisation of R(-s^2) gives minimum-phase zeros or stable poles,
+which are matched to the structure's real corners and complex pairs. The NLP then refines G and
+F jointly.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import sys
 
-import cvxpy as cp
 import numpy as np
+from scipy.stats import qmc
 
 from .. import specs as sp
 from ..problem import Problem
 from .screen import Screen
 from .structure import Layout
 
+DENSITY = 10  # LP frequencies per decade of the tracking band
+POLE_PLACEMENTS = 16  # quasi-random denominators tried for a prefilter with zeros, besides the current one
+MIN_MARGIN = -0.5  # a fit that misses the bounds by up to this relative margin still seeds the NLP
 
-def centred_prefilter(problem: Problem, layout: Layout, screen: Screen, x: np.ndarray) -> np.ndarray | None:
-    """``x`` with the prefilter zeros replaced by the LP's, or None if the step does not apply.
 
-    It applies when the problem has a tracking spec and the prefilter has zeros; it gives up
-    (None) if the LP is infeasible or the factorised zeros do not fit the structure.
+def fit_prefilter(problem: Problem, layout: Layout, screen: Screen,
+                  x: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """``x`` with the prefilter corners replaced by the LP's best-centred fit, and the fit's relative margin.
+
+    Returns ``(x, inf)`` when there is nothing to fit (no tracking spec, or a prefilter without
+    corners), and None when no fit comes within MIN_MARGIN of the bounds. A margin below 0 means
+    the fit misses the bounds somewhere at the LP frequencies.
     """
     spec = next((s for s in problem.specs if s.kind == "tracking"), None)
-    st = layout.prefilter.structure
-    m = st.real_zeros + 2 * st.complex_zeros
-    if spec is None or m == 0:
-        return None
-    w = np.asarray(problem.grid.design)
-    w = w[(w >= spec.min_frequency) & (w <= spec.max_frequency)]
-    if w.size < m + 1:
-        return None
+    block = layout.prefilter
+    st = block.structure
+    nz, npl = st.real_zeros + 2 * st.complex_zeros, st.real_poles + 2 * st.complex_poles
+    if spec is None or nz + npl == 0:
+        return x, np.inf
+    w = _lp_frequencies(problem, spec)
+    if w.size < max(nz, npl) + 1:
+        return x, np.inf
     s = 1j * w
     loop = sp.Loop(P=screen.family.response(w), G=layout.controller.evaluate(x, s), F=1.0,
                    H=problem.sensor_response(w))
-    t0 = np.abs(sp.closed_loop("tracking", loop))
+    with np.errstate(all="ignore"):
+        t0 = np.abs(sp.closed_loop("tracking", loop))
     up, lo = sp.tracking_bounds(spec, w, problem.constants)
-    d2 = np.abs(layout.prefilter.factors(x, s, "poles")) ** 2
-    hi2, lo2 = (up / t0.max(axis=0)) ** 2 * d2, (lo / t0.min(axis=0)) ** 2 * d2
-    if np.any(lo2 >= hi2):
-        return None  # the controller leaves a spread wider than the bounds: no prefilter fits
-    wc = np.sqrt(w[0] * w[-1])
-    xs = (w / wc) ** 2  # scaled x = (w / wc)^2, so that the LP's coefficients stay moderate
-    dense = (np.geomspace(w[0] / 10, w[-1] * 10, 400) / wc) ** 2
-    a, t = cp.Variable(m), cp.Variable()
-    V = np.vander(xs, m + 1, increasing=True)[:, 1:]
-    # each side normalised by its own curve, so that every row of the LP is O(1)
-    cons = [(1 + V @ a) / lo2 >= 1 + t, (1 + V @ a) / hi2 <= 1 - t,
-            1 + np.vander(dense, m + 1, increasing=True)[:, 1:] @ a >= 0, t <= 0.5]
-    prob = cp.Problem(cp.Maximize(t), cons)
-    try:
-        with _silenced_stdout():  # HiGHS prints a banner from C, past sys.stdout: keep --json output clean
-            prob.solve(solver=cp.HIGHS)
-    except cp.error.SolverError:
+    hi2, lo2 = (up / t0.max(axis=0)) ** 2, (lo / t0.min(axis=0)) ** 2
+    if not np.all(np.isfinite(hi2) & np.isfinite(lo2) & (hi2 > 0)):
         return None
-    if prob.status != cp.OPTIMAL or t.value is None or t.value <= 0:
-        return None
-    zeros = _spectral_zeros(np.asarray(a.value), wc)
-    return _with_zeros(layout, x, zeros)
+    dc2 = float(np.exp(2 * block.log_gain(x)))
+    wc = float(np.sqrt(w[0] * w[-1]))
+    with np.errstate(divide="ignore"):
+        if nz == 0:  # all-pole: dc^2 / R_D between lo2 and hi2
+            lower, upper = dc2 / hi2, dc2 / lo2
+            fit = _Centre(w, wc, lower > 0, np.isfinite(upper), npl, 1.0, st, "poles").solve(lower, upper, dc2)
+            if fit is None:
+                return None
+            y = _with_corners(layout, x, np.zeros(0), _spectral(fit[1], wc, 1.0))
+            return y, _realised_margin(layout, y, s, lo2, hi2)
+    lp = _Centre(w, wc, lo2 > 0, np.isfinite(hi2), nz, dc2, st, "zeros")
+    best = None
+    for xp in _pole_placements(layout, x, w):
+        d2 = np.abs(block.factors(xp, s, "poles")) ** 2
+        fit = lp.solve(lo2 * d2, hi2 * d2, _top(layout, xp, wc))
+        if fit is None:
+            continue
+        y = _with_corners(layout, xp, _spectral(fit[1], wc, dc2), None)
+        margin = _realised_margin(layout, y, s, lo2, hi2)
+        if best is None or margin > best[1]:
+            best = y, margin
+    return best if best is not None and best[1] >= MIN_MARGIN else None
+
+
+def _realised_margin(layout: Layout, x: np.ndarray, s: np.ndarray, lo2: np.ndarray, hi2: np.ndarray) -> float:
+    """The relative margin of the prefilter in ``x`` itself: matching the factorised corners to the
+    structure (a real pair made complex, dampings clipped to their box) can change |F|."""
+    f2 = np.abs(layout.prefilter.evaluate(x, s)) ** 2
+    with np.errstate(divide="ignore"):
+        return float(min(np.min(f2 / lo2 - 1.0, initial=np.inf), np.min(1.0 - f2 / hi2, initial=np.inf)))
+
+
+def _top(layout: Layout, x: np.ndarray, wc: float) -> float:
+    """The top coefficient of |D(jw)|^2 in powers of (w/wc)^2: prod (wc/p)^2 over real poles, (wc/w)^4 over pairs."""
+    sl = layout.prefilter.slices()
+    log_top = 2 * np.sum(np.log(wc) - x[sl["poles"]]) + 4 * np.sum(np.log(wc) - x[sl["cpoles"]][::2])
+    return float(np.exp(log_top))
+
+
+def _pole_placements(layout: Layout, x: np.ndarray, w: np.ndarray) -> list[np.ndarray]:
+    """``x`` itself, then POLE_PLACEMENTS copies with quasi-random prefilter poles over the band."""
+    block = layout.prefilter
+    st, sl = block.structure, block.slices()
+    out = [x]
+    n_real, n_pair = st.real_poles, st.complex_poles
+    if n_real + n_pair == 0:
+        return out
+    lo = max(np.log(st.box[0]), np.log(w[0]))
+    hi = min(np.log(st.box[1]), np.log(w[-1]))
+    u = qmc.Sobol(n_real + 2 * n_pair, scramble=True, seed=1).random(POLE_PLACEMENTS)
+    for row in u:
+        y = x.copy()
+        y[sl["poles"]] = np.sort(lo + (hi - lo) * row[:n_real])
+        for j in range(n_pair):
+            y[sl["cpoles"].start + 2 * j] = lo + (hi - lo) * row[n_real + 2 * j]
+            y[sl["cpoles"].start + 2 * j + 1] = st.damping[0] + (st.damping[1] - st.damping[0]) * row[n_real + 2 * j + 1]
+        out.append(y)
+    return out
+
+
+def _lp_frequencies(problem: Problem, spec) -> np.ndarray:
+    design = np.asarray(problem.grid.design, dtype=float)
+    decades = np.log10(design[-1] / design[0])
+    w = np.union1d(design, np.geomspace(design[0], design[-1], int(np.ceil(DENSITY * decades)) + 1))
+    return w[(w >= spec.min_frequency) & (w <= spec.max_frequency)]
+
+
+class _Centre:
+    """The LP "R = c0 + sum a_k (w/wc)^(2k) with lower (1 + t) <= R <= upper (1 - t), t largest",
+    compiled once (cvxpy parameters) and solved for many (lower, upper) curves of one sparsity pattern.
+
+    ``side`` says whether R is |N|^2 ("zeros": the other side's top coefficient then bounds F(inf)
+    with ``max_hf_gain``) or |D|^2 ("poles", with |N|^2's top coefficient as the other side's).
+    """
+
+    def __init__(self, w, wc, has_lo, has_hi, m, c0, st, side: str):
+        import cvxpy as cp
+
+        self.cp = cp
+        xs = (w / wc) ** 2
+        dense = (np.geomspace(w[0] / 100, w[-1] * 100, 400) / wc) ** 2
+        V = np.vander(xs, m + 1, increasing=True)[:, 1:]
+        self.a, self.t = cp.Variable(m), cp.Variable()
+        self.inv_lo, self.inv_hi = cp.Parameter(int(has_lo.sum()), nonneg=True), cp.Parameter(int(has_hi.sum()),
+                                                                                              nonneg=True)
+        self.other = cp.Parameter(nonneg=True)
+        self.has_lo, self.has_hi = has_lo, has_hi
+        a, t = self.a, self.t
+        R = c0 + V @ a
+        cons = [cp.multiply(self.inv_lo, R[has_lo]) >= 1 + t, cp.multiply(self.inv_hi, R[has_hi]) <= 1 - t, t <= 0.5]
+        D = np.vander(dense, m + 1, increasing=True)[:, 1:] / (1 + dense[:, None]) ** m
+        cons += [c0 / (1 + dense) ** m + D @ a >= 0, a[m - 1] >= c0 * (wc / st.box[1]) ** (2 * m)]
+        if st.max_hf_gain is not None:
+            lim2 = (st.max_hf_gain / wc**st.relative_degree) ** 2  # |F|^2 -> (top_N / top_D) (w/wc)^(-2r)
+            cons.append(a[m - 1] <= lim2 * self.other if side == "zeros" else self.other <= lim2 * a[m - 1])
+        self.prob = cp.Problem(cp.Maximize(t), cons)
+
+    def solve(self, lower: np.ndarray, upper: np.ndarray, other_top: float) -> tuple[float, np.ndarray] | None:
+        cp = self.cp
+        self.inv_lo.value = 1.0 / lower[self.has_lo]
+        self.inv_hi.value = 1.0 / upper[self.has_hi]
+        self.other.value = other_top
+        try:
+            with _silenced_stdout():  # HiGHS prints a banner from C, past sys.stdout: keep --json output clean
+                self.prob.solve(solver=cp.HIGHS)
+        except cp.error.SolverError:
+            return None
+        if self.prob.status != cp.OPTIMAL or self.t.value is None or self.t.value < MIN_MARGIN:
+            return None
+        return float(self.t.value), np.atleast_1d(self.a.value)
 
 
 @contextlib.contextmanager
@@ -84,27 +186,54 @@ def _silenced_stdout():
             os.close(saved)
 
 
-def _spectral_zeros(a: np.ndarray, w_scale: float) -> np.ndarray:
-    """Left-half-plane roots of R(-s^2) = 1 + sum a_k (-s^2 / w_scale^2)^k (the minimum-phase factor)."""
+def _spectral(a: np.ndarray, w_scale: float, c0: float) -> np.ndarray:
+    """Left-half-plane roots of R(-s^2) = c0 + sum a_k (-s^2 / w_scale^2)^k (the minimum-phase factor)."""
     m = a.size
+    if m == 0:
+        return np.zeros(0, complex)
     coeffs = np.zeros(2 * m + 1)  # ascending in s
-    coeffs[0] = 1.0
+    coeffs[0] = c0
     for k in range(1, m + 1):
         coeffs[2 * k] = a[k - 1] * (-1) ** k / w_scale ** (2 * k)
     roots = np.roots(coeffs[::-1])
-    return roots[roots.real < 0]
+    roots = roots[np.argsort(roots.real)][:m]  # the m roots of R(-s^2) farthest left
+    return np.where(np.abs(roots.imag) <= 1e-9 * np.abs(roots), roots.real + 0j, roots)
 
 
-def _with_zeros(layout: Layout, x: np.ndarray, zeros: np.ndarray) -> np.ndarray | None:
-    st = layout.prefilter.structure
-    real = np.sort(-zeros[np.abs(zeros.imag) <= 1e-9 * np.abs(zeros)].real)
-    pairs = zeros[zeros.imag > 1e-9 * np.abs(zeros)]
-    if real.size != st.real_zeros or pairs.size != st.complex_zeros:
-        return None
-    sl = layout.prefilter.slices()
+def _match(roots: np.ndarray, n_real: int, n_pairs: int, damping) -> tuple[np.ndarray, list[tuple[float, float]]]:
+    """Corner frequencies of ``n_real`` real corners and (frequency, damping) of ``n_pairs`` pairs.
+
+    Roots that do not fit the split are converted: two real corners become a pair at their geometric
+    mean (damping >= 1, clipped to the box), a pair becomes two real corners at its frequency.
+    """
+    real = sorted(float(-r.real) for r in roots if r.imag == 0)
+    pairs = [(float(abs(r)), float(-r.real / abs(r))) for r in roots if r.imag > 0]
+    while len(real) > n_real and len(pairs) < n_pairs:
+        r1, r2 = min(itertools.pairwise(real), key=lambda p: np.log(p[1] / p[0]))
+        real.remove(r1)
+        real.remove(r2)
+        wn = float(np.sqrt(r1 * r2))
+        pairs.append((wn, (r1 + r2) / (2 * wn)))
+    while len(pairs) > n_pairs and len(real) < n_real:
+        wn, _ = pairs.pop()
+        real += [wn, wn]
+    real = np.sort(np.maximum(np.asarray(real[:n_real]), 1e-300))
+    pairs = [(wn, float(np.clip(z, damping[0], damping[1]))) for wn, z in pairs[:n_pairs]]
+    return real, pairs
+
+
+def _with_corners(layout: Layout, x: np.ndarray, zeros: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    block = layout.prefilter
+    st = block.structure
+    sl = block.slices()
     out = x.copy()
-    out[sl["zeros"]] = np.log(real)
-    for j, z in enumerate(pairs):
-        out[sl["czeros"].start + 2 * j] = np.log(abs(z))
-        out[sl["czeros"].start + 2 * j + 1] = -z.real / abs(z)
+    for roots, n_real, n_pairs, real_sl, pair_sl in ((zeros, st.real_zeros, st.complex_zeros, "zeros", "czeros"),
+                                                     (poles, st.real_poles, st.complex_poles, "poles", "cpoles")):
+        if roots is None:
+            continue
+        real, pairs = _match(roots, n_real, n_pairs, st.damping)
+        out[sl[real_sl]] = np.log(real)
+        for j, (wn, zeta) in enumerate(pairs):
+            out[sl[pair_sl].start + 2 * j] = np.log(wn)
+            out[sl[pair_sl].start + 2 * j + 1] = zeta
     return layout.clip(out)

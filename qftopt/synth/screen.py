@@ -94,6 +94,33 @@ class Screen:
         self.H = problem.sensor_response(self.w)
         self.phase_ph = np.unwrap(np.angle(self.P * self.H), axis=1)  # continuous along frequency
 
+    def add_plants(self, model: np.ndarray, values: dict[str, np.ndarray]) -> np.ndarray:
+        """Append plants (points of the parameter box between grid points) to the screened family.
+
+        ``model`` (n,) indexes ``problem.plants``; ``values`` maps every parameter name to (n,) values.
+        Returns their rows. Later screens and working sets treat them like grid plants.
+        """
+        f = self.family
+        new = PlantFamily(self.problem, np.asarray(model, dtype=int), {k: np.asarray(v, float) for k, v in values.items()},
+                          0)
+        rows = np.arange(f.size, f.size + new.size)
+        self.family = PlantFamily(self.problem, np.concatenate([f.model, new.model]),
+                                  {k: np.concatenate([f.values[k], new.values[k]]) for k in f.values}, f.nominal)
+        P = new.response(self.w)
+        self.P = np.vstack([self.P, P])
+        if self.Pd is not None:
+            self.Pd = np.vstack([self.Pd, new.response(self.w, "disturbance")])
+        self.phase_ph = np.vstack([self.phase_ph, np.unwrap(np.angle(P * self.H), axis=1)])
+        return rows
+
+    def truncate(self, size: int) -> None:
+        """Drop the plants added after the first ``size`` rows (so that every start sees the same screen)."""
+        f = self.family
+        self.family = PlantFamily(self.problem, f.model[:size], {k: v[:size] for k, v in f.values.items()}, f.nominal)
+        self.P, self.phase_ph = self.P[:size], self.phase_ph[:size]
+        if self.Pd is not None:
+            self.Pd = self.Pd[:size]
+
     def pair_phase(self, rows: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Unwrapped phase of P H at pairs: the nearest grid phase plus the principal-value step to w."""
         j = np.clip(np.searchsorted(self.w, w), 0, self.w.size - 1)

@@ -50,11 +50,15 @@ _STATE: dict = {}  # set before the worker processes fork, so they inherit the c
 
 def _run_start(i: int) -> exchange.StartResult:
     s = _STATE
-    return exchange.run(s["problem"], s["layout"], s["screen"], s["x0"][i], start=i, x_ref=s["x_ref"],
-                        progress=s["progress"])
+    size = s["screen"].family.size
+    try:
+        return exchange.run(s["problem"], s["layout"], s["screen"], s["x0"][i], start=i, x_ref=s["x_ref"],
+                            progress=s["progress"])
+    finally:
+        s["screen"].truncate(size)  # the box plants a start added are its own
 
 
-def solve(problem: Problem, starts: int = 2, seed: int = 0, jobs: int = 2, progress=None) -> Solution:
+def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progress=None) -> Solution:
     """Synthesise a controller and prefilter for ``problem``.
 
     Parameters
@@ -73,8 +77,13 @@ def solve(problem: Problem, starts: int = 2, seed: int = 0, jobs: int = 2, progr
     if problem.objective.minimize == "nearest_reference" and x_ref is None:
         raise ProblemError("reference", "nearest_reference needs a [reference] with the structure of "
                                         "[controller] and [prefilter]")
-    x0 = initial_points(problem, layout, screen, max(1, starts), seed)
+    x0, stage = initial_points(problem, layout, screen, max(1, starts), seed, x_ref=ref_point, progress=progress)
     t_setup = time.perf_counter() - t0
+    if not x0:
+        why = f"none of {stage.shapes} shapes of the controller structure has a stable nominal loop that clears the QFT bounds"
+        binding = [{"spec": label, "plant": "nominal", "parameters": {}, "frequency": float("nan"),
+                    "excess": float("nan"), "reason": why} for label in stage.binding or ["global stage"]]
+        return Solution("not converged", None, None, [], {"setup": t_setup, "total": t_setup}, binding=binding)
     if progress:
         progress(f"{family.size} plants x {len(problem.grid.check)} check frequencies, "
                  f"{layout.size} variables, {len(x0)} starts ({t_setup:.2f} s setup)")

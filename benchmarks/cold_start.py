@@ -1,0 +1,66 @@
+"""Cold starts: every bundled problem with its [reference] removed (and the pump with a richer prefilter),
+solved at 1, 2, 4 (the default), 8 and 64 starts: certified or not, objective, wall time, and the fraction
+of single starts that the screen certified.
+
+    python benchmarks/cold_start.py [--starts 1,2,4,8,64] [--problems pump_actuator,...]
+
+Each solve runs in this process with the CLI's defaults otherwise (seed 0, 2 worker processes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from qftopt import problem as pb
+from qftopt.synth import solve
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def variants(names: list[str]) -> list[tuple[str, pb.Problem]]:
+    out = []
+    for name in names:
+        p = dataclasses.replace(pb.load(ROOT / "problems" / f"{name}.toml"), reference=None)
+        out.append((name, p))
+        if name == "pump_actuator":  # the richer prefilter of issue 8: 3 real poles, a complex zero pair
+            richer = dataclasses.replace(p.prefilter, real_poles=3)
+            out.append(("pump_actuator, prefilter 3 poles", dataclasses.replace(p, prefilter=richer)))
+    return out
+
+
+def objective_text(problem: pb.Problem, sol) -> str:
+    if not sol.ok:
+        return "-"
+    g = sol.design.controller
+    if problem.objective.minimize == "gain_at":
+        return f"|G(j{problem.objective.frequency:g})| = {20 * np.log10(abs(g.freqresp(problem.objective.frequency))):.2f} dB"
+    if problem.objective.minimize == "hf_gain":
+        return f"k_hf = {20 * np.log10(g.gain):.2f} dB (r = {g.relative_degree})"
+    return f"{problem.objective.minimize} = {sol.best.objective:.4f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--starts", default="1,2,4,8,64")
+    ap.add_argument("--problems", default="pump_actuator,qft_toolbox_ex2,mass_spring")
+    args = ap.parse_args()
+    counts = [int(s) for s in args.starts.split(",")]
+    print("| problem | starts | status | objective | wall s | single starts certified by the screen |")
+    print("|---|---:|---|---|---:|---:|")
+    for name, problem in variants(args.problems.split(",")):
+        for n in counts:
+            t0 = time.perf_counter()
+            sol = solve(problem, starts=n, seed=0, jobs=2)
+            wall = time.perf_counter() - t0
+            ok = sum(r.status == "certified" for r in sol.starts)
+            print(f"| {name} | {n} | {sol.status} | {objective_text(problem, sol)} | {wall:.1f} | "
+                  f"{ok}/{len(sol.starts)} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

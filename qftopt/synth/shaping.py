@@ -1,0 +1,310 @@
+"""The global stage: bounds-first loop shaping over thousands of quasi-random controller shapes.
+
+This is how a QFT engineer shapes a loop, made exhaustive. A *shape* is the controller with unit gain,
+G1(s); with the gain g the nominal loop is L0 = g G1 P0 H, so at each design
+frequency the shape fixes the phase of L0 and g only slides its magnitude. The QFT
+bounds of every spec are computed once at the design frequencies over the design
+family, on phase windows that cover the phases of all shapes (:mod:`.windows`). The
+bound at a shape's phase forbids a union of magnitude intervals, i.e. a union of
+log-gain intervals; their union over the design frequencies is one sort and sweep
+(:func:`qftopt.spread.union`), and its complement is the set of gains for which
+the nominal loop clears every bound. No search over g is needed.
+
+Shapes are drawn from a scrambled Sobol sequence over the structure's corner
+frequencies (log-uniform over the search box, within a decade of the design band)
+and dampings. Within each group, corners are sorted (a symmetry). A quarter of the
+real corners are pinned at the top edge of the box, where they are effectively
+absent, so the shapes of every smaller structure are drawn too: a richer structure
+is never searched with fewer shapes than the one it contains.
+
+Each shape gives a candidate at the lowest point of each of its first allowed gain
+intervals (plus a small margin). Candidates are ranked by the objective, which is
+monotone in g for ``gain_at`` and ``hf_gain`` and estimated on the template corners
+for ``noise_effort``. The starts are then taken in that order: the nominal closed
+loops must be stable, the prefilter is fitted by the convex step
+(:mod:`.prefilter`), the start must differ from those already taken, and every
+closed loop of the screened family must be stable.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import qmc
+
+from .. import family as fam
+from ..problem import Problem
+from ..spread import union
+from . import nyquist
+from .prefilter import fit_prefilter
+from .screen import Screen
+from .structure import Block, Layout
+from .windows import WindowBounds, window_bounds
+
+SHAPES_LOG2 = 12  # 4096 shapes
+GAIN_MARGIN_DB = 0.5  # into an allowed gain interval, at most half its width
+MIN_WIDTH_DB = 0.2  # narrower allowed intervals are ignored
+INTERVALS = 3  # candidates per shape: the lowest allowed intervals
+PIN = 0.25  # probability that a real corner is pinned at the box's top edge
+NEAR, FAR = 0.7, 2.0  # the first half of the starts differ by NEAR in the controller's log coordinates
+# (Euclidean), the second half by FAR from every start taken: the best-ranked shapes, then other basins
+WALK = 3000  # at most this many candidates are examined for stability
+FIT_MARGIN = -0.05  # a prefilter fit within 5 % of the bounds (0.2 dB) is close enough for the NLP
+MAX_FITS = 40  # and at most this many get a prefilter fit (about 60 ms each)
+NYQUIST_POINTS = 600  # log-spaced frequencies over the check range for the crossing count
+
+
+@dataclass
+class StageResult:
+    starts: list[np.ndarray]
+    shapes: int
+    feasible: int  # shapes with at least one gain interval that clears every bound
+    examined: int
+    seconds: float
+    best_objective: float  # the estimate of the best start, before the NLP
+    binding: list[str] = field(default_factory=list)  # with no start: the specs that no shape clears alone
+
+
+def _binding_specs(problem: Problem, bounds: WindowBounds, L1: np.ndarray, phase: np.ndarray,
+                   unstable) -> list[str]:
+    """The specs whose bounds alone (with the nominal Nyquist test) no drawn shape clears at any gain."""
+    out = []
+    for spec in problem.specs:
+        lo, _ = allowed_gains(bounds, L1, phase, unstable, which=spec.label)
+        if not np.any(~np.isnan(lo)):
+            out.append(spec.label)
+    return out
+
+
+def draw_shapes(block: Block, band: tuple[float, float], n_log2: int, seed: int) -> np.ndarray:
+    """Quasi-random shapes of ``block`` with log gain 0, shape (2**n_log2, block.size).
+
+    Corner frequencies are log-uniform over the box within a decade of ``band`` (rad/s).
+    """
+    st = block.structure
+    lo = max(np.log(st.box[0]), np.log(band[0] / 10))
+    hi = min(np.log(st.box[1]), np.log(band[1] * 10))
+    if lo >= hi:
+        lo, hi = np.log(st.box[0]), np.log(st.box[1])
+    dims = st.real_zeros + st.real_poles + 2 * (st.complex_zeros + st.complex_poles)
+    n = 2**n_log2
+    u = qmc.Sobol(max(dims, 1), scramble=True, seed=seed).random_base2(n_log2)[:, :dims]
+    rng = np.random.default_rng(seed)
+    X = np.zeros((n, block.size))
+    col, k = int(block.free_gain), 0
+    for count in (st.real_zeros, st.real_poles):
+        v = lo + (hi - lo) * u[:, k : k + count]
+        v = np.where(rng.random(v.shape) < PIN, np.log(st.box[1]), v)
+        X[:, col : col + count] = np.sort(v, axis=1)
+        col, k = col + count, k + count
+    d0, d1 = st.damping
+    for _ in range(st.complex_zeros + st.complex_poles):
+        X[:, col] = lo + (hi - lo) * u[:, k]
+        X[:, col + 1] = d0 + (d1 - d0) * u[:, k + 1]
+        col, k = col + 2, k + 2
+    return X
+
+
+def allowed_gains(bounds: WindowBounds, L1: np.ndarray, phase: np.ndarray,
+                  extra: tuple[np.ndarray, np.ndarray] | None = None,
+                  which: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Allowed intervals of 20 log10 g for loops L0 = g L1 at the bound frequencies.
+
+    Parameters
+    ----------
+    bounds : the bounds on phase windows that cover ``phase``.
+    L1 : (n_shapes, n_freq) complex, the nominal loop of each shape at unit gain.
+    phase : (n_shapes, n_freq) degrees, the phase of L1 (any branch).
+    extra : more forbidden intervals of 20 log10 g, (n_shapes, m) each (the Nyquist test's).
+    which : one spec's label to use its bounds alone (default: all specs).
+
+    Returns
+    -------
+    lo, hi : (n_shapes, n_int) dB, sorted disjoint allowed intervals, nan-padded.
+    """
+    with np.errstate(divide="ignore"):
+        m0 = 20 * np.log10(np.abs(L1))
+    lo, hi = bounds.forbidden(phase, which)
+    lo, hi = lo - m0[..., None], hi - m0[..., None]
+    n = L1.shape[0]
+    lo, hi = lo.reshape(n, -1), hi.reshape(n, -1)
+    if extra is not None and extra[0].shape[1]:
+        lo, hi = np.concatenate([lo, extra[0]], axis=1), np.concatenate([hi, extra[1]], axis=1)
+    f_lo, f_hi = union(lo, hi)
+    # the complement of the forbidden union: gaps below, between and above the merged intervals
+    first = np.where(np.isnan(f_lo[:, :1]), np.inf, f_lo[:, :1])
+    a_lo = np.concatenate([np.full((n, 1), -np.inf), f_hi], axis=1)
+    a_hi = np.concatenate([first, f_lo[:, 1:], np.full((n, 1), np.inf)], axis=1)
+    last = np.sum(~np.isnan(f_hi), axis=1)  # after the last merged interval, the gap is open above
+    a_hi[np.arange(n), last] = np.inf
+    with np.errstate(invalid="ignore"):  # inf - inf: an interval that is empty anyway
+        wide = a_hi - a_lo > MIN_WIDTH_DB
+    valid = wide & ~np.isnan(a_lo) & (np.arange(a_lo.shape[1])[None, :] <= last[:, None])
+    return np.where(valid, a_lo, np.nan), np.where(valid, a_hi, np.nan)
+
+
+def candidate_gains(a_lo: np.ndarray, a_hi: np.ndarray) -> np.ndarray:
+    """One gain (dB) per allowed interval: its lowest point plus a margin; (n, INTERVALS), nan-padded.
+
+    An interval open below (no bound asks for gain there) gets its top minus the margin; a shape
+    that no bound constrains at all gets 0 dB.
+    """
+    margin = np.minimum(GAIN_MARGIN_DB, 0.5 * (a_hi - a_lo))
+    with np.errstate(invalid="ignore"):
+        g = np.where(np.isfinite(a_lo), a_lo + margin, np.where(np.isfinite(a_hi), a_hi - GAIN_MARGIN_DB, 0.0))
+    g = np.where(np.isnan(a_lo), np.nan, g)
+    rank = np.cumsum(~np.isnan(g), axis=1) - 1
+    out = np.full((g.shape[0], INTERVALS), np.nan)
+    r, c = np.nonzero(~np.isnan(g) & (rank < INTERVALS))
+    out[r, rank[r, c]] = g[r, c]
+    return out
+
+
+def _noise_proxy(problem: Problem, G: np.ndarray, P: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """max |G H/(1 + G P H)| over the given plants and frequencies; G (n, nw), P (nw, rows)."""
+    with np.errstate(all="ignore"):
+        v = np.abs(G[:, :, None] * H[None, :, None] / (1 + G[:, :, None] * P[None] * H[None, :, None]))
+    return np.log(np.nanmax(v.reshape(v.shape[0], -1), axis=1))
+
+
+def _objective(problem: Problem, layout: Layout, X: np.ndarray, lg: np.ndarray, L1: np.ndarray,
+               corners: np.ndarray, x_ref: np.ndarray | None) -> np.ndarray:
+    """Estimated objective of shapes ``X`` (n, controller vars) at natural log gains ``lg`` (n,)."""
+    minimize = problem.objective.minimize
+    block = layout.controller
+    Xg = X.copy()
+    Xg[:, 0] = lg
+    if minimize == "hf_gain":
+        return block.log_hf_gain(Xg.T)
+    if minimize == "gain_at":
+        w = problem.objective.frequency
+        return np.log(np.abs(block.evaluate(Xg.T[:, :, None], 1j * np.array([w]))[:, 0]))
+    if minimize == "noise_effort":
+        w = np.asarray(problem.grid.design)
+        G = block.evaluate(Xg.T[:, :, None], 1j * w)
+        return _noise_proxy(problem, G, corners, problem.sensor_response(w))
+    if minimize == "nearest_reference" and x_ref is not None:
+        return np.sum((Xg - x_ref[None, : block.size]) ** 2, axis=1)
+    return lg
+
+
+def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: int = 0,
+        x_ref: np.ndarray | None = None, taken: list[np.ndarray] | None = None, progress=None) -> StageResult:
+    """``n_starts`` stable, distinct start vectors (full NLP layout), best estimated objective first.
+
+    ``taken`` are starts already chosen (the reference design): new starts must differ from them.
+    """
+    t0 = time.perf_counter()
+    if n_starts <= 0:
+        return StageResult([], 0, 0, 0, 0.0, np.inf)
+    design_family = fam.build(problem, problem.grid.parameter_points)
+    w = np.asarray(problem.grid.design, dtype=float)
+    P = design_family.response(w)
+    P0H = P[design_family.nominal] * problem.sensor_response(w)
+    block = layout.controller
+    X = draw_shapes(block, (w[0], w[-1]), SHAPES_LOG2, seed)
+    L1 = block.evaluate(X.T[:, :, None], 1j * w) * P0H[None, :]
+    phase = np.degrees(block.phase(X.T[:, :, None], w) + np.angle(P0H)[None, :])
+    bounds = window_bounds(problem, design_family, w, phase)
+    unstable = _nyquist_forbidden(problem, layout, design_family, X)
+    a_lo, a_hi = allowed_gains(bounds, L1, phase, unstable)
+    gains_db = candidate_gains(a_lo, a_hi)
+    shape_of, slot = np.nonzero(~np.isnan(gains_db))
+    lg = gains_db[shape_of, slot] / 20 * np.log(10)
+    corner_rows = np.stack([np.argmax(np.abs(P), 0), np.argmin(np.abs(P), 0)])
+    corners = np.concatenate([P[corner_rows, np.arange(w.size)].T, P[design_family.nominal_rows].T], axis=1)
+    obj = _objective(problem, layout, X[shape_of], lg, L1, corners, x_ref)
+    order = np.argsort(obj, kind="stable")
+    starts: list[np.ndarray] = []
+    chosen = [np.asarray(x[: block.size]) for x in (taken or [])]
+    nominal_rows = screen.family.nominal_rows
+    fallback: list[tuple[float, np.ndarray, np.ndarray]] = []  # (margin, x, xg): prefilter fits that miss
+    examined = fits = 0
+    best = np.inf
+    for c in order[:WALK]:
+        if len(starts) >= n_starts or fits >= MAX_FITS:
+            break
+        examined += 1
+        xg = X[shape_of[c]].copy()
+        xg[0] = lg[c]
+        if chosen and min(np.linalg.norm(xg - y) for y in chosen) < _distinct(len(starts), n_starts):
+            continue
+        if not _stable(screen, block, xg, nominal_rows):
+            continue
+        fits += 1
+        fit = fit_prefilter(problem, layout, screen, np.concatenate([xg, _prefilter_guess(layout, w)]))
+        if fit is None or not _stable(screen, block, xg):
+            continue
+        x, margin = fit
+        if margin < FIT_MARGIN:
+            fallback.append((margin, x, xg))
+            continue
+        chosen.append(xg)
+        starts.append(x)
+        best = min(best, float(obj[c]))
+    for margin, x, xg in sorted(fallback, key=lambda f: -f[0]):
+        if len(starts) >= n_starts:
+            break
+        if all(np.linalg.norm(xg - y) >= _distinct(len(starts), n_starts) for y in chosen):
+            chosen.append(xg)
+            starts.append(x)
+    result = StageResult(starts, X.shape[0], int(np.sum(np.any(~np.isnan(gains_db), axis=1))), examined,
+                         time.perf_counter() - t0, best)
+    if not starts:
+        result.binding = _binding_specs(problem, bounds, L1, phase, unstable)
+    if progress:
+        progress(f"global stage: {result.shapes} shapes, {result.feasible} clear the bounds at "
+                 f"{w.size} design frequencies, {examined} examined, {len(starts)} starts "
+                 f"({result.seconds:.2f} s, bounds {bounds.seconds:.2f} s)")
+    return result
+
+
+def _distinct(taken: int, n_starts: int) -> float:
+    """The distance that the next start must keep from those taken (see NEAR, FAR)."""
+    return NEAR if taken < (n_starts + 1) // 2 else FAR
+
+
+def _stable(screen: Screen, block: Block, xg: np.ndarray, rows: np.ndarray | None = None) -> bool:
+    """All closed loops of ``rows`` (default: every screened plant) stable with the controller ``xg``.
+    Loops whose poles cannot be computed (a delay) pass: the exchange loop decides on them."""
+    try:
+        return bool(np.all(screen.max_real_part(block.to_tf(xg), rows) <= -screen.problem.grid.min_decay))
+    except fam.NotRational:
+        return True
+
+
+def _nyquist_forbidden(problem: Problem, layout: Layout, design_family: fam.PlantFamily, X: np.ndarray):
+    """Gains (dB) that make the nominal loop of some model unstable, per shape; None where the
+    crossing rule does not apply (the walk then checks closed-loop poles alone)."""
+    block = layout.controller
+    wc = np.asarray(problem.grid.check, dtype=float)
+    rows = design_family.nominal_rows
+    sub = fam.PlantFamily(problem, design_family.model[rows], {k: v[rows] for k, v in design_family.values.items()}, 0)
+    if not nyquist.applies(sub, block.structure.integrators, wc[0]):
+        return None
+    w = np.geomspace(wc[0], wc[-1], NYQUIST_POINTS)
+    PH = sub.response(w) * problem.sensor_response(w)[None, :]
+    g_phase = np.degrees(block.phase(X.T[:, :, None], w))
+    g_mag = 20 * np.log10(np.abs(block.evaluate(X.T[:, :, None], 1j * w)))
+    los, his = [], []
+    for ph_p, mag_p in zip(np.degrees(np.unwrap(np.angle(PH), axis=1)), 20 * np.log10(np.abs(PH))):
+        lo, hi = nyquist.forbidden_gains(g_phase + ph_p[None, :], g_mag + mag_p[None, :])
+        los.append(lo)
+        his.append(hi)
+    return np.concatenate(los, axis=1), np.concatenate(his, axis=1)
+
+
+def _prefilter_guess(layout: Layout, w: np.ndarray) -> np.ndarray:
+    """Prefilter variables before the convex step: every corner at the design band's geometric middle,
+    dampings at the middle of their box."""
+    b = layout.prefilter
+    lo, hi = b.bounds()
+    x = np.clip(np.full(b.size, np.log(np.sqrt(w[0] * w[-1]))), lo, hi)
+    sl = b.slices()
+    for name in ("czeros", "cpoles"):
+        s = sl[name]
+        for j in range(s.start - b.offset + 1, s.stop - b.offset, 2):
+            x[j] = 0.5 * (lo[j] + hi[j])
+    return x

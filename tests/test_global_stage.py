@@ -1,0 +1,125 @@
+"""The global stage (bounds-first loop shaping) and cold starts: synthesis from the specifications alone.
+
+Independent routes: a gain interval derived by hand for a plant 1/s under a pure-gain controller,
+closed-loop poles by numpy.roots for the Nyquist gain test, and numpy evaluations of the specs over
+parameter grids for the cold-start solves.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from test_synth import run_cli
+
+from qftopt import family as fam
+from qftopt import problem as pb
+from qftopt.synth import shaping
+from qftopt.synth.structure import Layout
+from qftopt.synth.windows import window_bounds
+
+INTEGRATOR = """
+name = "integrator"
+[parameters]
+a = {{ min = 1.0, max = 1.0 }}
+[[plants]]
+name = "P"
+tf = "a/s"
+[sensor]
+tf = "1"
+[grid]
+design = [{w_lo}, 1.0, 3.0, {w_hi}]
+check = {{ min = 0.01, max = 1000, points = 400 }}
+parameter_points = 1
+[[specs]]
+kind = "input_disturbance"
+bound = {beta}
+[[specs]]
+kind = "control_effort"
+bound = {c}
+[controller]
+[prefilter]
+[objective]
+minimize = "hf_gain"
+"""
+
+
+def test_gain_interval_of_a_pure_gain_on_an_integrator(write_problem):
+    """P = 1/s, G = k: |P/(1+L)| = 1/sqrt(w^2+k^2) <= beta and |G/(1+L)| = k w/sqrt(w^2+k^2) <= c at the
+    design frequencies give k >= sqrt(1/beta^2 - w_lo^2) and k <= c w_hi/sqrt(w_hi^2 - c^2) (w_hi > c)."""
+    w_lo, w_hi, beta, c = 0.1, 50.0, 0.05, 30.0
+    prob = pb.load(write_problem(INTEGRATOR.format(w_lo=w_lo, w_hi=w_hi, beta=beta, c=c)))
+    layout = Layout.of(prob.controller, prob.prefilter)
+    family = fam.build(prob, 1)
+    w = np.asarray(prob.grid.design)
+    L1 = family.response(w)[family.nominal][None, :]  # the shape of a pure gain: G1 = 1
+    phase = np.degrees(np.angle(L1))
+    bounds = window_bounds(prob, family, w, phase)
+    lo, hi = shaping.allowed_gains(bounds, L1, phase, shaping._nyquist_forbidden(prob, layout, family, np.zeros((1, 1))))
+    k_min = np.sqrt(1 / beta**2 - w_lo**2)
+    k_max = c * w_hi / np.sqrt(w_hi**2 - c**2)
+    ok = ~np.isnan(lo[0])
+    assert ok.sum() == 1
+    assert 10 ** (lo[0][ok][0] / 20) == pytest.approx(k_min, rel=1e-6)
+    assert 10 ** (hi[0][ok][0] / 20) == pytest.approx(k_max, rel=1e-6)
+
+
+def test_nyquist_gain_test_agrees_with_closed_loop_poles():
+    """For P = 1/(s+1)^3 and G = k, the closed loop s^3 + 3s^2 + 3s + 1 + k is stable for k < 8 (Routh);
+    the crossing count must forbid exactly the gains above 8 (18.06 dB)."""
+    w = np.geomspace(1e-3, 1e3, 2000)
+    L1 = 1 / (1j * w + 1) ** 3
+    phase = np.degrees(np.unwrap(np.angle(L1)))
+    lo, hi = shaping.nyquist.forbidden_gains(phase[None], 20 * np.log10(np.abs(L1))[None])
+    ok = ~np.isnan(lo[0])
+    assert ok.sum() == 1 and hi[0][ok][0] == np.inf
+    assert 10 ** (lo[0][ok][0] / 20) == pytest.approx(8.0, rel=1e-4)
+    for k in (7.9, 8.1):  # numpy.roots, independently
+        assert (np.roots([1, 3, 3, 1 + k]).real.max() < 0) == (k < 8)
+
+
+def _without_reference(path) -> str:
+    text = path.read_text()
+    return text[: text.index("\n[reference]")] + "\n"
+
+
+def test_toolbox_ex2_cold_start_is_certified_at_default_flags(write_problem, tmp_path):
+    path = write_problem(_without_reference(ROOT / "problems" / "qft_toolbox_ex2.toml"))
+    out = tmp_path / "ex2.json"
+    code, stdout, stderr = run_cli(["solve", str(path), "-o", str(out), "--quiet"])
+    assert code == 0, stdout + stderr
+    d = json.loads(out.read_text())
+    w = np.geomspace(0.01, 1e5, 20000)
+    G = np.polyval(d["controller"]["num"], 1j * w) / np.polyval(d["controller"]["den"], 1j * w)
+    k, a = np.meshgrid(np.geomspace(1, 10, 13), np.geomspace(1, 10, 13))
+    P = (k.ravel() * a.ravel())[:, None] / (1j * w * (1j * w + a.ravel()[:, None]))
+    L = G * P
+    assert np.abs(L / (1 + L)).max() <= 1.2 * (1 + 1e-6)
+    assert np.abs(1 / (1 + L)).max() <= 2.0 * (1 + 1e-6)
+
+
+def test_mass_spring_cold_start_is_certified_at_default_flags(write_problem, tmp_path):
+    path = write_problem(_without_reference(ROOT / "problems" / "mass_spring.toml"))
+    out = tmp_path / "ms.json"
+    code, stdout, stderr = run_cli(["solve", str(path), "-o", str(out), "--quiet"])
+    assert code == 0, stdout + stderr
+    d = json.loads(out.read_text())
+    w = np.geomspace(1e-3, 1e4, 20000)
+    s = 1j * w
+    num, den = d["controller"]["num"], d["controller"]["den"]
+    G = np.polyval(num, s) / np.polyval(den, s)
+    H = 1 / (0.01 * s + 1)
+    for m in np.linspace(0.8, 1.2, 4):
+        for c in np.geomspace(0.4, 2.0, 4):
+            for kk in np.linspace(1.0, 4.0, 4):
+                P = 1 / (m * s**2 + c * s + kk)
+                L = G * P * H
+                assert np.abs(L / (1 + L)).max() <= 1.3 * (1 + 1e-6)
+                assert np.abs(1 / (1 + L)).max() <= 2.0 * (1 + 1e-6)
+                assert np.abs(G / (1 + L)).max() <= 100 * (1 + 1e-6)
+                low = w <= 0.1
+                assert np.abs(P / (1 + L))[low].max() <= 0.1 * (1 + 1e-6)
+                char = np.polyadd(np.polymul(np.polymul(den, [m, c, kk]), [0.01, 1.0]), num)
+                assert np.roots(char).real.max() < 0
