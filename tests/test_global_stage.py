@@ -123,3 +123,40 @@ def test_mass_spring_cold_start_is_certified_at_default_flags(write_problem, tmp
                 assert np.abs(P / (1 + L))[low].max() <= 0.1 * (1 + 1e-6)
                 char = np.polyadd(np.polymul(np.polymul(den, [m, c, kk]), [0.01, 1.0]), num)
                 assert np.roots(char).real.max() < 0
+
+
+UNSTABLE = """
+name = "unstable"
+[parameters]
+k = { min = 1.0, max = 10.0 }
+a = { min = 0.1, max = 1.0 }
+[[plants]]
+name = "P"
+tf = "k*(s + a)/(s**2 - 2.5)"
+[grid]
+design = [0.1, 0.5, 1, 2, 5, 10, 50, 100]
+check = { min = 0.001, max = 10000, points = 3000 }
+parameter_points = 5
+[[specs]]
+kind = "stability"
+bound = 2.1
+[controller]
+[prefilter]
+[objective]
+minimize = "hf_gain"
+"""
+
+
+def test_open_loop_unstable_family_with_a_static_gain(write_problem, tmp_path):
+    """P = k (s+a)/(s^2 - 2.5), G = C: the closed loop s^2 + kC s + (kCa - 2.5) is stable for every member
+    iff C > 2.5/(k a) at k = 1, a = 0.1, i.e. C > 25; there L(0) = -C k a/2.5 = -x and |T(0)| = x/(x - 1)
+    <= 2.1 needs x >= 2.1/1.1, so the smallest admissible gain is C = 25 * 2.1/1.1 = 47.73 (hand-derived)."""
+    out = tmp_path / "unstable.json"
+    code, stdout, stderr = run_cli(["solve", str(write_problem(UNSTABLE)), "-o", str(out), "--quiet"])
+    assert code == 0, stdout + stderr
+    C = json.loads(out.read_text())["controller"]["gain"]
+    c_min = 25 * 2.1 / 1.1
+    assert c_min <= C <= c_min * 1.01  # at the bound, with the NLP's 0.02 dB margin
+    for k in np.linspace(1, 10, 7):
+        for a in np.linspace(0.1, 1, 7):
+            assert np.roots([1, k * C, k * C * a - 2.5]).real.max() < 0

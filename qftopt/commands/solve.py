@@ -64,7 +64,7 @@ def solution_dict(problem: pb.Problem, sol: Solution, args) -> dict:
         out.update({"k_hf_db": m["k_hf_db"], "relative_degree": m["relative_degree"],
                     "high_frequency": problem.high_frequency,
                     "gain_at_high_frequency_db": m["gain_db"][f"{problem.high_frequency:g}"],
-                    "metrics": m, "degenerate": sol.degenerate, "changes": sol.changes})
+                    "metrics": m, "degenerate": sol.degenerate, "resolved": sol.resolved, "changes": sol.changes})
     out["certificate"] = sol.report.to_dict() if sol.report is not None else None
     out["binding"] = sol.binding
     out["solver"] = {"starts_requested": args.starts, "seed": args.seed, "timings": sol.timings, "starts": starts}
@@ -94,6 +94,10 @@ def run(args) -> int:
         print(f"  objective {problem.objective.minimize} = {data['objective']['value']:.6g}; "
               f"k_hf = {data['k_hf_db']:.2f} dB (relative degree {data['relative_degree']}); "
               f"|G(j{problem.high_frequency:g})| = {data['gain_at_high_frequency_db']:.2f} dB")
+        if sol.resolved:
+            print(f"  resolved: {', '.join(sol.resolved['removed'])} at the search-box edge removed and re-solved "
+                  f"(objective before {sol.resolved['objective_before']:.6g}, relative degree before "
+                  f"{sol.resolved['relative_degree_before']})")
         if sol.degenerate:
             print(f"  degenerate: at the search-box edge: {', '.join(sol.degenerate)}")
         if sol.changes and problem.objective.minimize == "nearest_reference":

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..problem import Problem
 from . import nlp, nyquist
+from .frequencies import stage_frequencies, working_frequencies
 from .screen import RowWorst, Screen, block_data
 from .structure import Layout
 
@@ -29,17 +30,7 @@ MAX_FAILURES = 3  # a round that stops at IPOPT's iteration cap continues from i
 ADD_PER_SPEC = 8  # new plants per violated spec and round
 INITIAL_ROWS_PER_SPEC = 3
 DIVERGED = 0.25  # a start whose design destabilises this fraction of the family is abandoned
-MIN_DENSITY = 10  # working frequencies per decade at the nominal plants, at least
 NOISE_TOLERANCE = 2e-3  # log-squared units (0.009 dB): the noise peak between working points
-
-
-def working_frequencies(design: np.ndarray) -> np.ndarray:
-    """The design grid, filled up to MIN_DENSITY points per decade (a QFT design grid is often sparse)."""
-    decades = np.log10(design[-1] / design[0])
-    n = int(np.ceil(MIN_DENSITY * decades)) + 1
-    if design.size >= n:
-        return design
-    return np.union1d(design, np.geomspace(design[0], design[-1], n))
 
 
 @dataclass
@@ -73,8 +64,9 @@ class WorkingSet:
 
     def __init__(self, n_specs: int):
         # insertion-ordered (dict keys), so that old pairs keep their places for warm starts
-        self.pairs: list[dict[tuple[int, float], None]] = [{} for _ in range(n_specs + 2)]
-        self.noise, self.nyquist = n_specs, n_specs + 1
+        self.pairs: list[dict[tuple[int, float], None]] = [{} for _ in range(n_specs + 3)]
+        self.noise, self.nyquist, self.side = n_specs, n_specs + 1, n_specs + 2
+        self.side_data: dict[tuple[int, float], tuple[float, float]] = {}  # (row, w) -> (phase level, side)
 
     def add(self, k: int, rows, freqs) -> int:
         before = len(self.pairs[k])
@@ -114,7 +106,8 @@ def initial_working_set(problem: Problem, screen: Screen, layout: Layout, x0: np
     nominal_rows = [int(r) for r in fam.nominal_rows]
     ws = WorkingSet(len(problem.specs))
     corner_rows, corner_w = template_extremes(screen, np.asarray(problem.grid.design))
-    w = working_frequencies(np.asarray(problem.grid.design))
+    w = np.union1d(working_frequencies(np.asarray(problem.grid.design)),
+                   stage_frequencies(problem, screen.family, layout.controller.structure.integrators))
     excess = screen.excess(layout, x0)
     for k, spec in enumerate(problem.specs):
         worst_rows = np.argsort(excess[k].max)[-INITIAL_ROWS_PER_SPEC:]
@@ -153,7 +146,37 @@ def _blocks(problem: Problem, screen: Screen, ws: WorkingSet) -> list[nlp.SpecBl
     rows, w = ws.arrays(ws.nyquist)
     blocks.append(nlp.SpecBlock("nyquist", block_data(problem, screen.family, None, "nyquist", rows, w,
                                                       phase=screen.pair_phase(rows, w))))
+    rows, w = ws.arrays(ws.side)
+    d = block_data(problem, screen.family, None, "side", rows, w, phase=screen.pair_phase(rows, w))
+    for i, key in enumerate(ws.pairs[ws.side]):
+        d[7, i], d[8, i] = ws.side_data[key]
+    blocks.append(nlp.SpecBlock("side", d))
     return blocks
+
+
+def add_crossing_sides(screen: Screen, layout: Layout, x: np.ndarray, ws: WorkingSet, rows: np.ndarray) -> int:
+    """Record, for a design ``x`` whose closed loops are all stable, every crossing of the negative real
+    axis by the loops of ``rows`` on the screen grid, with its side of -1 (:func:`.nyquist.side_excess`)."""
+    ph = screen.phase_ph[rows] + np.broadcast_to(layout.controller.phase(x, screen.w), screen.w.shape)[None, :]
+    with np.errstate(divide="ignore"):
+        log_l2 = np.log(np.abs(layout.controller.evaluate(x, 1j * screen.w)[None, :] * screen.P[rows] * screen.H) ** 2)
+    k = np.floor((ph + np.pi) / (2 * np.pi))
+    i, j = np.nonzero(k[:, 1:] != k[:, :-1])
+    level = -np.pi + 2 * np.pi * np.maximum(k[i, j + 1], k[i, j])
+    jj = np.where(np.abs(ph[i, j] - level) <= np.abs(ph[i, j + 1] - level), j, j + 1)
+    added = 0
+    for ii, jc, lev in zip(i, jj, level):
+        key = (int(rows[ii]), float(screen.w[jc]))
+        if key in ws.pairs[ws.side]:
+            continue
+        ws.side_data[key] = (float(lev), 1.0 if log_l2[ii, jc] > 0 else -1.0)
+        added += ws.add(ws.side, [key[0]], [key[1]])
+    return added
+
+
+def _working_rows(ws: WorkingSet, screen: Screen) -> np.ndarray:
+    rows = {r for p in ws.pairs for r, _ in p} | {int(r) for r in screen.family.nominal_rows}
+    return np.array(sorted(rows), dtype=int)
 
 
 def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start: int = 0,
@@ -164,6 +187,9 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
     ws = initial_working_set(problem, screen, layout, x0)
     rounds: list[Round] = []
     x = np.asarray(x0, dtype=float)
+    sides = not nyquist_applies(screen, layout)  # no crossing rule: keep every crossing on its side of -1
+    if sides and np.all(screen.max_real_part(layout.controller.to_tf(x[: layout.size])) <= -problem.grid.min_decay):
+        add_crossing_sides(screen, layout, x[: layout.size], ws, _working_rows(ws, screen))
     nres = None
     failures = 0
     for index in range(MAX_ROUNDS):
@@ -184,6 +210,8 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
                     progress(f"    {problem.specs[k].label}: worst at {screen.family.model_name(i)} "
                              f"w={screen.w[j]:.4g}, {int((e.max > 0).sum())} plants violate")
         added = _add_violators(problem, screen, layout, xd, ws, excess, unstable)
+        if sides and unstable.size == 0:
+            added += add_crossing_sides(screen, layout, xd, ws, _working_rows(ws, screen))
         noise_added = _add_noise(problem, screen, layout, x, ws)
         if len(ws.pairs[ws.nyquist]):
             added += _add_worst(ws, ws.nyquist, screen.nyquist_excess(layout, xd), screen.w)

@@ -29,7 +29,9 @@ from ..specs import Loop, closed_loop
 from . import nyquist
 from .structure import Layout
 
-DATA_ROWS = 10  # w, Re P, Im P, Re H, Im H, Re Pd, Im Pd, c_upper, c_lower, unwrapped phase of P H (rad)
+# w, Re P, Im P, Re H, Im H, Re Pd, Im Pd, c_upper, c_lower, unwrapped phase of P H (rad); the
+# crossing-side condition keeps its phase level and side in the c_upper and c_lower rows
+DATA_ROWS = 10
 TINY = 1e-300  # keeps log|f|^2 finite where |f| underflows
 WARM_START = {
     "ipopt.warm_start_init_point": "yes",
@@ -90,6 +92,10 @@ def _pair_function(layout: Layout, kind: str, epigraph: bool) -> ca.Function:
         la = ca.log(abs2(loop.L) + TINY)
         v = d[9] + layout.controller.phase(x, d[0]) + np.pi
         return ca.Function("g_nyquist", [x, d], [nyquist.excess(la, v)])
+    if kind == "side":  # d[7]: the crossing's phase level (rad), d[8]: its side (+1 or -1)
+        la = ca.log(abs2(loop.L) + TINY)
+        v = d[9] + layout.controller.phase(x, d[0]) - d[7]
+        return ca.Function("g_side", [x, d], [nyquist.side_excess(la, v, d[8])])
     la = ca.log(abs2(closed_loop(kind, loop)) + TINY)
     if epigraph:
         out = la - x[n - 1]
@@ -188,7 +194,7 @@ def _margins(b: SpecBlock, margin: float) -> np.ndarray:
     Tracking bounds close in on each other at low frequency (|T_U|, |T_L| -> 1), so the
     margin there is at most 5 % of the gap between them.
     """
-    if b.kind == "nyquist":
+    if b.kind in ("nyquist", "side"):
         return np.zeros(b.n)
     if b.kind != "tracking":
         return np.full(b.n, margin)

@@ -69,6 +69,26 @@ def applies(family: PlantFamily, controller_integrators: int, w_min: float) -> b
     return bool(np.all(ph - 0.5 * np.pi * controller_integrators > -np.pi + 0.05))
 
 
+def _crossings(phase: np.ndarray, mag_db: np.ndarray):
+    """(dk, threshold): per grid interval, the change of branch k = floor((phase + 180)/360) and the gain
+    (dB) at which |g L1| = 1 at the -180 - 360 k crossing inside it (inf where none)."""
+    k = np.floor((phase + 180.0) / 360.0)
+    dk = k[:, 1:] - k[:, :-1]
+    level = -180.0 + 360.0 * np.maximum(k[:, 1:], k[:, :-1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.clip((phase[:, :-1] - level) / (phase[:, :-1] - phase[:, 1:]), 0.0, 1.0)
+    at = mag_db[:, :-1] + f * (mag_db[:, 1:] - mag_db[:, :-1])
+    return dk, np.where(dk != 0, -at, np.inf)
+
+
+def crossing_gains(phase: np.ndarray, mag_db: np.ndarray) -> np.ndarray:
+    """The gains (dB, (n, m), inf-padded) at which g L1 passes through -1: where a closed-loop pole of
+    the loop g L1 can cross the imaginary axis. Shapes as in :func:`forbidden_gains`."""
+    dk, threshold = _crossings(phase, mag_db)
+    t = np.sort(threshold, axis=1)
+    return t[:, : max(int(np.max(np.sum(dk != 0, axis=1), initial=0)), 1)]
+
+
 def forbidden_gains(phase: np.ndarray, mag_db: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gains (dB) that make the loop g L1 unstable, for loops where :func:`applies` holds.
 
@@ -87,13 +107,7 @@ def forbidden_gains(phase: np.ndarray, mag_db: np.ndarray) -> tuple[np.ndarray, 
     with no open-loop poles in the right half-plane the closed loop is stable exactly when the
     active crossings sum to zero (the mirror image at negative frequencies doubles the count).
     """
-    k = np.floor((phase + 180.0) / 360.0)
-    dk = k[:, 1:] - k[:, :-1]
-    level = -180.0 + 360.0 * np.maximum(k[:, 1:], k[:, :-1])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f = np.clip((phase[:, :-1] - level) / (phase[:, :-1] - phase[:, 1:]), 0.0, 1.0)
-    at = mag_db[:, :-1] + f * (mag_db[:, 1:] - mag_db[:, :-1])
-    threshold = np.where(dk != 0, -at, np.inf)
+    dk, threshold = _crossings(phase, mag_db)
     order = np.argsort(threshold, axis=1)
     t = np.take_along_axis(threshold, order, 1)
     net = np.cumsum(np.take_along_axis(-dk, order, 1), axis=1)
@@ -102,3 +116,22 @@ def forbidden_gains(phase: np.ndarray, mag_db: np.ndarray) -> tuple[np.ndarray, 
     nxt = np.concatenate([t[:, 1:], np.full((t.shape[0], 1), np.inf)], axis=1)
     bad = (net != 0) & np.isfinite(t)
     return np.where(bad, t, np.nan), np.where(bad, nxt, np.nan)
+
+
+SIDE_MARGIN = 2 * np.log(10 ** (1.0 / 20))  # log-squared units: a crossing stays 1 dB on its side of -1
+
+
+def side_excess(log_l2, v, sigma):
+    """Violation (> 0 fails) of the crossing-side condition, for loops where the rule above does not hold.
+
+    A closed loop changes stability only when its Nyquist curve passes through -1, i.e. when a
+    crossing of the negative real axis moves from one side of -1 to the other. At a crossing of a
+    stable design (phase level -180 - 360 k, side ``sigma`` = +1 left of -1, -1 right of it), the
+    condition is ``sigma log|L|^2 >= SIDE_MARGIN`` while the phase stays within about 17 degrees of
+    the level (``v`` = phase - level, rad); farther away it relaxes smoothly like :func:`limit`.
+    """
+    if isinstance(v, np.ndarray):
+        dist = np.sqrt(v * v + 1e-6)
+    else:
+        dist = (v * v + 1e-6) ** 0.5
+    return SIDE_MARGIN - sigma * log_l2 - (limit(dist) + G0)

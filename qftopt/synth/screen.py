@@ -71,6 +71,10 @@ def block_data(problem: Problem, family: PlantFamily, spec: Spec | None, kind: s
     """
     d = np.zeros((DATA_ROWS, rows.size))
     P = pair_response(family, rows, w)
+    bad = ~np.isfinite(P)
+    if np.any(bad):  # a pole on the imaginary axis at a working frequency: evaluate just beside it
+        w = np.where(bad, w * (1 + 1e-6), w)
+        P = pair_response(family, rows, w)
     H = problem.sensor_response(w)
     d[0], d[1], d[2], d[3], d[4] = w, P.real, P.imag, H.real, H.imag
     if phase is not None:

@@ -35,9 +35,11 @@ import numpy as np
 from scipy.stats import qmc
 
 from .. import family as fam
+from ..poly import padd, pmul, scaled_roots, to_descending
 from ..problem import Problem
 from ..spread import union
 from . import nyquist
+from .frequencies import stage_frequencies, subset
 from .prefilter import fit_prefilter
 from .screen import Screen
 from .structure import Block, Layout
@@ -53,6 +55,8 @@ NEAR, FAR = 0.7, 2.0  # the first half of the starts differ by NEAR in the contr
 WALK = 3000  # at most this many candidates are examined for stability
 FIT_MARGIN = -0.05  # a prefilter fit within 5 % of the bounds (0.2 dB) is close enough for the NLP
 MAX_FITS = 40  # and at most this many get a prefilter fit (about 60 ms each)
+SEGMENT_CHUNK = 128  # shapes per block of the segment pole test
+ALL_ROWS = 100  # without the crossing rule, families up to this size have every loop pole-tested per segment
 NYQUIST_POINTS = 600  # log-spaced frequencies over the check range for the crossing count
 
 
@@ -89,8 +93,8 @@ def draw_shapes(block: Block, band: tuple[float, float], n_log2: int, seed: int)
     if lo >= hi:
         lo, hi = np.log(st.box[0]), np.log(st.box[1])
     dims = st.real_zeros + st.real_poles + 2 * (st.complex_zeros + st.complex_poles)
-    n = 2**n_log2
-    u = qmc.Sobol(max(dims, 1), scramble=True, seed=seed).random_base2(n_log2)[:, :dims]
+    n = 2**n_log2 if dims else 1  # a pure gain (with integrators) has one shape
+    u = qmc.Sobol(max(dims, 1), scramble=True, seed=seed).random_base2(n_log2)[:n, :dims]
     rng = np.random.default_rng(seed)
     X = np.zeros((n, block.size))
     col, k = int(block.free_gain), 0
@@ -169,9 +173,10 @@ def _noise_proxy(problem: Problem, G: np.ndarray, P: np.ndarray, H: np.ndarray) 
     return np.log(np.nanmax(v.reshape(v.shape[0], -1), axis=1))
 
 
-def _objective(problem: Problem, layout: Layout, X: np.ndarray, lg: np.ndarray, L1: np.ndarray,
+def _objective(problem: Problem, layout: Layout, X: np.ndarray, lg: np.ndarray, w: np.ndarray,
                corners: np.ndarray, x_ref: np.ndarray | None) -> np.ndarray:
-    """Estimated objective of shapes ``X`` (n, controller vars) at natural log gains ``lg`` (n,)."""
+    """Estimated objective of shapes ``X`` (n, controller vars) at natural log gains ``lg`` (n,);
+    ``corners`` (n_freq, rows) are plant responses at the frequencies ``w`` for the noise estimate."""
     minimize = problem.objective.minimize
     block = layout.controller
     Xg = X.copy()
@@ -182,7 +187,6 @@ def _objective(problem: Problem, layout: Layout, X: np.ndarray, lg: np.ndarray, 
         w = problem.objective.frequency
         return np.log(np.abs(block.evaluate(Xg.T[:, :, None], 1j * np.array([w]))[:, 0]))
     if minimize == "noise_effort":
-        w = np.asarray(problem.grid.design)
         G = block.evaluate(Xg.T[:, :, None], 1j * w)
         return _noise_proxy(problem, G, corners, problem.sensor_response(w))
     if minimize == "nearest_reference" and x_ref is not None:
@@ -200,22 +204,31 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
     if n_starts <= 0:
         return StageResult([], 0, 0, 0, 0.0, np.inf)
     design_family = fam.build(problem, problem.grid.parameter_points)
-    w = np.asarray(problem.grid.design, dtype=float)
+    w = stage_frequencies(problem, design_family, layout.controller.structure.integrators)
     P = design_family.response(w)
     P0H = P[design_family.nominal] * problem.sensor_response(w)
     block = layout.controller
-    X = draw_shapes(block, (w[0], w[-1]), SHAPES_LOG2, seed)
+    wd = np.asarray(problem.grid.design, dtype=float)
+    X = draw_shapes(block, (wd[0], wd[-1]), SHAPES_LOG2, seed)
     L1 = block.evaluate(X.T[:, :, None], 1j * w) * P0H[None, :]
     phase = np.degrees(block.phase(X.T[:, :, None], w) + np.angle(P0H)[None, :])
     bounds = window_bounds(problem, design_family, w, phase)
-    unstable = _nyquist_forbidden(problem, layout, design_family, X)
+    a_lo, _ = allowed_gains(bounds, L1, phase)
+    clear = np.any(~np.isnan(a_lo), axis=1)  # the stability test is for shapes that clear the bounds
+    unstable = _nyquist_forbidden(problem, layout, design_family, X[clear])
+    if unstable is not None:
+        full = [np.full((X.shape[0], max(u.shape[1], 1)), np.nan) for u in unstable]
+        for f, u in zip(full, unstable):
+            f[clear, : u.shape[1]] = u
+        unstable = (full[0], full[1])
     a_lo, a_hi = allowed_gains(bounds, L1, phase, unstable)
+    a_lo, a_hi = np.where(clear[:, None], a_lo, np.nan), np.where(clear[:, None], a_hi, np.nan)
     gains_db = candidate_gains(a_lo, a_hi)
     shape_of, slot = np.nonzero(~np.isnan(gains_db))
     lg = gains_db[shape_of, slot] / 20 * np.log(10)
     corner_rows = np.stack([np.argmax(np.abs(P), 0), np.argmin(np.abs(P), 0)])
     corners = np.concatenate([P[corner_rows, np.arange(w.size)].T, P[design_family.nominal_rows].T], axis=1)
-    obj = _objective(problem, layout, X[shape_of], lg, L1, corners, x_ref)
+    obj = _objective(problem, layout, X[shape_of], lg, w, corners, x_ref)
     order = np.argsort(obj, kind="stable")
     starts: list[np.ndarray] = []
     chosen = [np.asarray(x[: block.size]) for x in (taken or [])]
@@ -234,7 +247,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
         if not _stable(screen, block, xg, nominal_rows):
             continue
         fits += 1
-        fit = fit_prefilter(problem, layout, screen, np.concatenate([xg, _prefilter_guess(layout, w)]))
+        fit = fit_prefilter(problem, layout, screen, np.concatenate([xg, _prefilter_guess(layout, wd)]))
         if fit is None or not _stable(screen, block, xg):
             continue
         x, margin = fit
@@ -256,7 +269,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
         result.binding = _binding_specs(problem, bounds, L1, phase, unstable)
     if progress:
         progress(f"global stage: {result.shapes} shapes, {result.feasible} clear the bounds at "
-                 f"{w.size} design frequencies, {examined} examined, {len(starts)} starts "
+                 f"{w.size} frequencies, {examined} examined, {len(starts)} starts "
                  f"({result.seconds:.2f} s, bounds {bounds.seconds:.2f} s)")
     return result
 
@@ -276,24 +289,77 @@ def _stable(screen: Screen, block: Block, xg: np.ndarray, rows: np.ndarray | Non
 
 
 def _nyquist_forbidden(problem: Problem, layout: Layout, design_family: fam.PlantFamily, X: np.ndarray):
-    """Gains (dB) that make the nominal loop of some model unstable, per shape; None where the
-    crossing rule does not apply (the walk then checks closed-loop poles alone)."""
+    """Gains (dB) that make the nominal loop of some model unstable, per shape.
+
+    Where the crossing rule of :mod:`.nyquist` applies, the crossing count decides. Elsewhere
+    (open-loop unstable plants, two or more integrators) the gains at which a closed-loop pole can
+    cross the imaginary axis are those where L1 is real and negative, 1/|L1| at its -180 degree
+    crossings: between two of them stability cannot change, so one pole test per segment decides
+    it. None for delay plants (no poles to test); the walk then leaves stability to the NLP's screen.
+    """
     block = layout.controller
     wc = np.asarray(problem.grid.check, dtype=float)
     rows = design_family.nominal_rows
-    sub = fam.PlantFamily(problem, design_family.model[rows], {k: v[rows] for k, v in design_family.values.items()}, 0)
-    if not nyquist.applies(sub, block.structure.integrators, wc[0]):
-        return None
+    sub = subset(design_family, rows)
+    applies = nyquist.applies(sub, block.structure.integrators, wc[0])
+    if not applies and design_family.size <= ALL_ROWS:  # small families: test every plant's loop
+        sub = subset(design_family, np.arange(design_family.size))
     w = np.geomspace(wc[0], wc[-1], NYQUIST_POINTS)
     PH = sub.response(w) * problem.sensor_response(w)[None, :]
     g_phase = np.degrees(block.phase(X.T[:, :, None], w))
     g_mag = 20 * np.log10(np.abs(block.evaluate(X.T[:, :, None], 1j * w)))
-    los, his = [], []
-    for ph_p, mag_p in zip(np.degrees(np.unwrap(np.angle(PH), axis=1)), 20 * np.log10(np.abs(PH))):
-        lo, hi = nyquist.forbidden_gains(g_phase + ph_p[None, :], g_mag + mag_p[None, :])
-        los.append(lo)
-        his.append(hi)
-    return np.concatenate(los, axis=1), np.concatenate(his, axis=1)
+    loops = [(g_phase + ph[None, :], g_mag + mag[None, :])
+             for ph, mag in zip(np.degrees(np.unwrap(np.angle(PH), axis=1)), 20 * np.log10(np.abs(PH)))]
+    if applies:
+        parts = [nyquist.forbidden_gains(ph, mag) for ph, mag in loops]
+        return np.concatenate([p[0] for p in parts], axis=1), np.concatenate([p[1] for p in parts], axis=1)
+    try:
+        num_p, den_p = sub.polynomials()
+    except fam.NotRational:
+        return None
+    # crossings inside the grid, and each loop's ends (a loop that starts on the negative real axis)
+    edges = np.concatenate([nyquist.crossing_gains(ph, mag) for ph, mag in loops]
+                           + [-mag[:, [0, -1]] for _, mag in loops], axis=1)
+    edges = np.sort(edges, axis=1)
+    with np.errstate(invalid="ignore"):  # inf - inf between padding entries
+        close = np.diff(edges, axis=1, prepend=-np.inf) < MIN_WIDTH_DB  # a segment this narrow is never used
+    edges = np.sort(np.where(close, np.inf, edges), axis=1)
+    edges = edges[:, : max(int(np.max(np.sum(np.isfinite(edges), axis=1), initial=0)), 1)]
+    return _segments_unstable(problem, block, X, edges, num_p, den_p)
+
+
+def _segments_unstable(problem: Problem, block: Block, X: np.ndarray, edges: np.ndarray, num_p: np.ndarray,
+                       den_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forbidden (unstable) gain segments (dB) between sorted ``edges`` (n, m), inf-padded, by one pole test
+    of every nominal loop per segment (batched companion eigenvalues)."""
+    finite = np.isfinite(edges)
+    lo_seg = np.concatenate([np.full((edges.shape[0], 1), -np.inf), edges], axis=1)
+    hi_seg = np.concatenate([edges, np.full((edges.shape[0], 1), np.inf)], axis=1)
+    first = np.where(finite[:, :1], edges[:, :1], 0.0)
+    last = np.max(np.where(finite, edges, -np.inf), axis=1, initial=-np.inf)[:, None]
+    test = np.where(np.isinf(lo_seg), first - 6.0, np.where(np.isinf(hi_seg), np.maximum(last, lo_seg) + 6.0,
+                                                            0.5 * (lo_seg + hi_seg)))
+    test = np.where(np.isinf(lo_seg) | np.isfinite(hi_seg) | np.isfinite(lo_seg), test, np.nan)
+    asc = lambda a: np.asarray(a, float)[..., ::-1]
+    h = fam.sensor_tf(problem)
+    nph = pmul(asc(num_p), h.num[None, :])  # (rows, .) ascending
+    dph = pmul(asc(den_p), h.den[None, :])
+    tfs = [block.to_tf(x) for x in X]
+    width_n = max(t.num.size for t in tfs)
+    width_d = max(t.den.size for t in tfs)
+    ng = np.stack([np.pad(asc(t.num), (0, width_n - t.num.size)) for t in tfs])
+    dg = np.stack([np.pad(asc(t.den), (0, width_d - t.den.size)) for t in tfs])
+    maxre = np.empty(test.shape)
+    for s in range(0, X.shape[0], SEGMENT_CHUNK):  # blocks of shapes bound the memory of the batched roots
+        sl = slice(s, s + SEGMENT_CHUNK)
+        A = pmul(dg[sl, None, None, :], dph[None, :, None, :])  # (shapes, rows, 1, .)
+        B = pmul(ng[sl, None, None, :], nph[None, :, None, :])
+        c = 10.0 ** (np.nan_to_num(test[sl], nan=0.0) / 20.0)[:, None, :, None]
+        char = padd(np.broadcast_to(A, (A.shape[0], A.shape[1], test.shape[1], A.shape[3])), c * B)
+        roots = scaled_roots(to_descending(char.reshape(-1, char.shape[-1])))
+        maxre[sl] = np.nanmax(roots.real, axis=1).reshape(char.shape[:3]).max(axis=1)
+    bad = ~(maxre <= -problem.grid.min_decay) & ~np.isnan(test) & (hi_seg > lo_seg)
+    return np.where(bad, lo_seg, np.nan), np.where(bad, hi_seg, np.nan)
 
 
 def _prefilter_guess(layout: Layout, w: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ exchange loop (:mod:`.exchange`), and the NLP vector maps back to a
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing as mp
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -21,7 +22,7 @@ from ..design import Design
 from ..errors import ProblemError
 from ..problem import Problem
 from ..verify import Report, certify
-from . import exchange
+from . import degenerate, exchange
 from .screen import Screen
 from .start import initial_points, reference_point
 from .structure import Layout
@@ -39,12 +40,14 @@ class Solution:
     best: exchange.StartResult | None = None  # the start that gave the design
     changes: list[dict] = field(default_factory=list)  # against the [reference], when its structure matches
     family: fam.PlantFamily | None = None  # the check family the design was certified on
+    resolved: dict = field(default_factory=dict)  # corners removed from the box edge, and the objective before
 
     @property
     def ok(self) -> bool:
         return self.status == "certified"
 
 
+RESOLVE_TOLERANCE = 0.01  # natural-log units of the objective (0.09 dB of a gain)
 _STATE: dict = {}  # set before the worker processes fork, so they inherit the caches
 
 
@@ -95,7 +98,11 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         results = [_run_start(i) for i in range(len(x0))]
     t_search = time.perf_counter() - t0 - t_setup
     timings = {"setup": t_setup, "search": t_search}
-    candidates = sorted((r for r in results if r.status == "certified"), key=lambda r: (r.objective, r.start))
+    # with hf_gain, a corner at the box's top edge lowers k_hf without a better loop: such candidates
+    # (resolved below) come after the others
+    edge_first = problem.objective.minimize == "hf_gain"
+    candidates = sorted((r for r in results if r.status == "certified"),
+                        key=lambda r: (edge_first and degenerate.has_top_edge(layout, r.x), r.objective, r.start))
     report = None
     for r in candidates:
         design = _design(problem, layout, r)
@@ -103,17 +110,42 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         report = certify(problem, design, family=family)
         timings["certify"] = timings.get("certify", 0.0) + time.perf_counter() - t1
         if report.ok:
+            sol = Solution("certified", design, report, results, timings,
+                           degenerate=layout.at_box_edge(r.x[: layout.size]), best=r,
+                           changes=[] if ref_point is None else layout.changes(r.x[: layout.size], ref_point),
+                           family=family)
+            if problem.objective.minimize != "nearest_reference":
+                t1 = time.perf_counter()
+                _resolve_degenerate(problem, layout, screen, sol, progress)
+                timings["degenerate"] = time.perf_counter() - t1
             timings["total"] = time.perf_counter() - t0
-            return Solution("certified", design, report, results, timings,
-                            degenerate=layout.at_box_edge(r.x[: layout.size]), best=r,
-                            changes=[] if ref_point is None else layout.changes(r.x[: layout.size], ref_point),
-                            family=family)
+            return sol
         if progress:
             progress(f"start {r.start}: the screen passed but the certificate failed; trying the next")
     timings["total"] = time.perf_counter() - t0
     failed = min(results, key=lambda r: (r.binding[0]["excess"] if r.binding else np.inf))
     status = "infeasible" if all(r.status == "infeasible" for r in results) else "not converged"
     return Solution(status, None, report, results, timings, binding=failed.binding)
+
+
+def _resolve_degenerate(problem: Problem, layout: Layout, screen: Screen, sol: Solution, progress) -> None:
+    """Replace a certified design that has corners at the box's top edge by the certified design of the
+    structure without them (:mod:`.degenerate`), unless that is more than RESOLVE_TOLERANCE worse
+    (gain_at, noise_effort: comparable objectives) or not certified; k_hf is then at the effective
+    relative degree. For hf_gain the reduced design is always taken when it certifies: an edge zero
+    lowers k_hf by the edge frequency, which is not a better design."""
+    got = degenerate.resolve(problem, layout, screen, sol.family, sol.best, progress)
+    if got is None:
+        return
+    comparable = problem.objective.minimize != "hf_gain"
+    if comparable and got.result.objective > sol.best.objective + RESOLVE_TOLERANCE:
+        return
+    sol.resolved = {"removed": got.removed, "objective_before": float(sol.best.objective),
+                    "relative_degree_before": int(sol.design.controller.relative_degree),
+                    "structure": {"controller": dataclasses.asdict(got.problem.controller),
+                                  "prefilter": dataclasses.asdict(got.problem.prefilter)}}
+    sol.design, sol.report, sol.best = got.design, got.report, got.result
+    sol.degenerate = got.layout.at_box_edge(got.result.x[: got.layout.size])
 
 
 def screen_frequencies(problem: Problem) -> np.ndarray:

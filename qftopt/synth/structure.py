@@ -103,7 +103,9 @@ class Block:
         st = self.structure
         g = _exp(self.log_gain(x)) * (1.0 / s**st.integrators if st.integrators else 1.0)
         g = g * self.factors(x, s, "zeros") / self.factors(x, s, "poles")
-        return Pair.lift(g) if isinstance(s, Pair) else g
+        if isinstance(s, Pair):
+            return Pair.lift(g)
+        return g if np.ndim(g) else np.full(np.shape(s), g, dtype=complex)  # a pure gain, at every s
 
     def phase(self, x, w):
         """Continuous (unwrapped) phase of G(jw) in rad, a smooth function of x.
