@@ -165,7 +165,7 @@ def lft_coefficients(kind: str, P: np.ndarray, H, Pd=None) -> tuple[np.ndarray, 
     return 2.0 * at_one - beta, beta * np.ones_like(P)
 
 
-def _quadratic_forbidden(A, B, C) -> tuple[np.ndarray, np.ndarray]:
+def quadratic_forbidden(A, B, C) -> tuple[np.ndarray, np.ndarray]:
     """Forbidden sets {m > 0 : A m^2 + B m + C > 0} as two intervals in dB, shape (..., 2), nan = none."""
     nan, inf = np.nan, np.inf
     with np.errstate(all="ignore"):
@@ -212,7 +212,7 @@ def magnitude_bound(alpha, beta, u, gamma) -> tuple[np.ndarray, np.ndarray]:
     A = np.abs(au) ** 2 - gamma**2 * np.abs(u) ** 2
     B = 2.0 * np.real(au * np.conj(beta[None, :]) - gamma**2 * u)
     C = np.broadcast_to(np.abs(beta) ** 2 - gamma**2, A.shape)
-    lo, hi = _quadratic_forbidden(A, B, C)
+    lo, hi = quadratic_forbidden(A, B, C)
     return union(lo.reshape(u.shape[0], -1), hi.reshape(u.shape[0], -1))
 
 

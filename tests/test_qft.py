@@ -133,7 +133,7 @@ def test_lft_coefficients_reproduce_closed_loop(kind):
 @settings(max_examples=200, deadline=None)
 @given(A=COEF, B=COEF, C=COEF)
 def test_quadratic_forbidden_matches_a_sign_scan(A, B, C):
-    lo, hi = qft._quadratic_forbidden(np.array([A]), np.array([B]), np.array([C]))
+    lo, hi = qft.quadratic_forbidden(np.array([A]), np.array([B]), np.array([C]))
     x = np.linspace(-60, 60, 4001)
     m = 10 ** (x / 20)
     g = A * m**2 + B * m + C

@@ -1,14 +1,18 @@
 """The frequencies the synthesis works at, beyond the user's design grid.
 
 A QFT design grid is often sparse (the toolbox examples use five to seven frequencies); bounds
-between them are the engineer's judgement. The synthesis fills the grid up to MIN_DENSITY points per
-decade, for its global stage and for the exchange loop's first working set. Where the crossing rule
+between them are the engineer's judgement. The global stage fills its wide gaps, and the exchange
+loop's first working set fills the grid up to MIN_DENSITY points per decade. Where the crossing rule
 of :mod:`.nyquist` does not hold (open-loop unstable plants, two integrators in the loop), one point
 per decade of the check grid is added as well: such a loop can fail far outside the design band (an
-unstable plant's closed loop near 0 rad/s), and a start should already clear it there.
+unstable plant's closed loop near 0 rad/s), and a start should already clear it there. Above the
+design band one point per decade is always added: a loop whose crossover lies beyond the last design
+frequency clears every design-frequency bound and can still be unstable for other plants.
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 
@@ -28,21 +32,38 @@ def working_frequencies(design: np.ndarray) -> np.ndarray:
     return np.union1d(design, np.geomspace(design[0], design[-1], n))
 
 
+def fill_gaps(design: np.ndarray) -> np.ndarray:
+    """The design grid with points inserted into every gap wider than two steps of MIN_DENSITY per decade
+    (a grid that is already that dense stays as the user wrote it)."""
+    step = 1.0 / MIN_DENSITY
+    out = [design[:1]]
+    for a, b in itertools.pairwise(design):
+        n = int(np.ceil(np.log10(b / a) / step))
+        if np.log10(b / a) > 2 * step:
+            out.append(np.geomspace(a, b, n + 1)[1:])
+        else:
+            out.append(np.array([b]))
+    return np.concatenate(out)
+
+
 def subset(family: PlantFamily, rows: np.ndarray) -> PlantFamily:
     """The plants ``rows`` of ``family`` as a family of their own (its nominal row is the first)."""
     return PlantFamily(family.problem, family.model[rows], {k: v[rows] for k, v in family.values.items()}, 0)
 
 
 def stage_frequencies(problem: Problem, family: PlantFamily, integrators: int) -> np.ndarray:
-    """The filled design grid, plus one point per decade of the check grid where the crossing rule
-    does not hold for the nominal plants of ``family`` with ``integrators`` in the controller; off the
+    """The design grid with its wide gaps filled (:func:`fill_gaps`), plus one point per decade of the check
+    grid above it, and below it too where the crossing rule does not hold for the nominal plants of ``family`` with ``integrators`` in the controller; off the
     imaginary-axis poles of ``family``."""
-    design = working_frequencies(np.asarray(problem.grid.design, dtype=float))
+    design = fill_gaps(np.asarray(problem.grid.design, dtype=float))
     wc = np.asarray(problem.grid.check, dtype=float)
+    decades = np.geomspace(wc[0], wc[-1], int(np.ceil(np.log10(wc[-1] / wc[0]))) + 1)
+    # above the design band always (a crossover there passes every design-frequency bound), below it only
+    # without the crossing rule
+    extra = decades[decades > design[-1]]
     if not nyquist.applies(subset(family, family.nominal_rows), integrators, float(wc[0])):
-        decades = int(np.ceil(np.log10(wc[-1] / wc[0])))
-        design = np.union1d(design, np.geomspace(wc[0], wc[-1], decades + 1))
-    return off_poles(family, design)
+        extra = decades
+    return off_poles(family, np.union1d(design, extra))
 
 
 def off_poles(family: PlantFamily, w: np.ndarray) -> np.ndarray:

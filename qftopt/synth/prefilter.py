@@ -29,60 +29,94 @@ from .. import specs as sp
 from ..problem import Problem
 from .screen import Screen
 from .structure import Layout
+from .windows import outline
 
-DENSITY = 10  # LP frequencies per decade of the tracking band
+DENSITY = 8  # LP frequencies per decade of the tracking band
+DENSE = 120  # frequencies where the squared magnitudes must stay nonnegative
 POLE_PLACEMENTS = 16  # quasi-random denominators tried for a prefilter with zeros, besides the current one
+CEILING_SAMPLES = 4096
+CEILING_SLACK = 1.1
+CEILING_UNBOUNDED = 1e3  # a structure that can lift |F| this far is taken as unbounded
 MIN_MARGIN = -0.5  # a fit that misses the bounds by up to this relative margin still seeds the NLP
 
 
-def fit_prefilter(problem: Problem, layout: Layout, screen: Screen,
-                  x: np.ndarray) -> tuple[np.ndarray, float] | None:
-    """``x`` with the prefilter corners replaced by the LP's best-centred fit, and the fit's relative margin.
+def fit_prefilter(problem: Problem, layout: Layout, screen: Screen, x: np.ndarray,
+                  placements: int = POLE_PLACEMENTS) -> tuple[np.ndarray, float] | None:
+    """``x`` with the prefilter corners replaced by the LP's best-centred fit, and the fit's relative margin
+    (see :class:`PrefilterFitter`, which keeps the responses and the compiled LPs for many fits)."""
+    return PrefilterFitter(problem, layout, screen).fit(x, placements)
 
-    Returns ``(x, inf)`` when there is nothing to fit (no tracking spec, or a prefilter without
-    corners), and None when no fit comes within MIN_MARGIN of the bounds. A margin below 0 means
-    the fit misses the bounds somewhere at the LP frequencies.
-    """
-    spec = next((s for s in problem.specs if s.kind == "tracking"), None)
-    block = layout.prefilter
-    st = block.structure
-    nz, npl = st.real_zeros + 2 * st.complex_zeros, st.real_poles + 2 * st.complex_poles
-    if spec is None or nz + npl == 0:
-        return x, np.inf
-    w = _lp_frequencies(problem, spec)
-    if w.size < max(nz, npl) + 1:
-        return x, np.inf
-    s = 1j * w
-    loop = sp.Loop(P=screen.family.response(w), G=layout.controller.evaluate(x, s), F=1.0,
-                   H=problem.sensor_response(w))
-    with np.errstate(all="ignore"):
-        t0 = np.abs(sp.closed_loop("tracking", loop))
-    up, lo = sp.tracking_bounds(spec, w, problem.constants)
-    hi2, lo2 = (up / t0.max(axis=0)) ** 2, (lo / t0.min(axis=0)) ** 2
-    if not np.all(np.isfinite(hi2) & np.isfinite(lo2) & (hi2 > 0)):
-        return None
-    dc2 = float(np.exp(2 * block.log_gain(x)))
-    wc = float(np.sqrt(w[0] * w[-1]))
-    with np.errstate(divide="ignore"):
-        if nz == 0:  # all-pole: dc^2 / R_D between lo2 and hi2
-            lower, upper = dc2 / hi2, dc2 / lo2
-            fit = _Centre(w, wc, lower > 0, np.isfinite(upper), npl, 1.0, st, "poles").solve(lower, upper, dc2)
+
+class PrefilterFitter:
+    """The convex prefilter step for one problem and screen: plant responses at the LP frequencies and the
+    compiled LPs are kept, so that a fit costs a few LP solves."""
+
+    def __init__(self, problem: Problem, layout: Layout, screen: Screen):
+        self.problem, self.layout = problem, layout
+        self.spec = next((s for s in problem.specs if s.kind == "tracking"), None)
+        st = layout.prefilter.structure
+        self.nz, self.npl = st.real_zeros + 2 * st.complex_zeros, st.real_poles + 2 * st.complex_poles
+        self.active = self.spec is not None and self.nz + self.npl > 0
+        if not self.active:
+            return
+        self.w = _lp_frequencies(problem, self.spec)
+        self.active = self.w.size >= max(self.nz, self.npl) + 1
+        self.s = 1j * self.w
+        P = screen.family.response(self.w)
+        # min and max of |T0| over a template lie on its outline: keep the plants on the outline at any frequency
+        keep = np.unique(np.concatenate([outline(P[:, j], screen.family.nominal) for j in range(self.w.size)]))
+        self.P = P[keep]
+        self.H = problem.sensor_response(self.w)
+        self.up, self.lo = sp.tracking_bounds(self.spec, self.w, problem.constants)
+        self.wc = float(np.sqrt(self.w[0] * self.w[-1]))
+        self.dc2 = float(np.exp(2 * layout.prefilter.log_gain(np.zeros(layout.size))))
+        self._lps: dict = {}
+
+    def _lp(self, has_lo: np.ndarray, has_hi: np.ndarray, side: str) -> _Centre:
+        key = (has_lo.tobytes(), has_hi.tobytes(), side)
+        if key not in self._lps:
+            m, c0 = (self.nz, self.dc2) if side == "zeros" else (self.npl, 1.0)
+            self._lps[key] = _Centre(self.w, self.wc, has_lo, has_hi, m, c0, self.layout.prefilter.structure, side)
+        return self._lps[key]
+
+    def fit(self, x: np.ndarray, placements: int = POLE_PLACEMENTS) -> tuple[np.ndarray, float] | None:
+        """``x`` with the prefilter corners replaced by the LP's best-centred fit, and the fit's relative margin.
+
+        ``placements`` quasi-random pole placements are tried besides the current poles (fewer: faster,
+        coarser). Returns ``(x, inf)`` when there is nothing to fit (no tracking spec, or a prefilter without
+        corners), and None when no fit comes within MIN_MARGIN of the bounds. A margin below 0 means the fit
+        misses the bounds somewhere at the LP frequencies.
+        """
+        if not self.active:
+            return x, np.inf
+        layout, block, s = self.layout, self.layout.prefilter, self.s
+        loop = sp.Loop(P=self.P, G=layout.controller.evaluate(x, s), F=1.0, H=self.H)
+        with np.errstate(all="ignore"):
+            t0 = np.abs(sp.closed_loop("tracking", loop))
+            hi2, lo2 = (self.up / t0.max(axis=0)) ** 2, (self.lo / t0.min(axis=0)) ** 2
+        if not np.all(np.isfinite(hi2) & np.isfinite(lo2) & (hi2 > 0)):
+            return None
+        wc, dc2 = self.wc, self.dc2
+        if self.nz == 0:  # all-pole: dc^2 / R_D between lo2 and hi2
+            with np.errstate(divide="ignore"):
+                lower, upper = dc2 / hi2, dc2 / lo2
+            fit = self._lp(lower > 0, np.isfinite(upper), "poles").solve(lower, upper, dc2)
             if fit is None:
                 return None
             y = _with_corners(layout, x, np.zeros(0), _spectral(fit[1], wc, 1.0))
             return y, _realised_margin(layout, y, s, lo2, hi2)
-    lp = _Centre(w, wc, lo2 > 0, np.isfinite(hi2), nz, dc2, st, "zeros")
-    best = None
-    for xp in _pole_placements(layout, x, w):
-        d2 = np.abs(block.factors(xp, s, "poles")) ** 2
-        fit = lp.solve(lo2 * d2, hi2 * d2, _top(layout, xp, wc))
-        if fit is None:
-            continue
-        y = _with_corners(layout, xp, _spectral(fit[1], wc, dc2), None)
-        margin = _realised_margin(layout, y, s, lo2, hi2)
-        if best is None or margin > best[1]:
-            best = y, margin
-    return best if best is not None and best[1] >= MIN_MARGIN else None
+        lp = self._lp(lo2 > 0, np.isfinite(hi2), "zeros")
+        best = None
+        for xp in _pole_placements(layout, x, self.w, placements):
+            d2 = np.abs(block.factors(xp, s, "poles")) ** 2
+            fit = lp.solve(lo2 * d2, hi2 * d2, _top(layout, xp, wc))
+            if fit is None:
+                continue
+            y = _with_corners(layout, xp, _spectral(fit[1], wc, dc2), None)
+            margin = _realised_margin(layout, y, s, lo2, hi2)
+            if best is None or margin > best[1]:
+                best = y, margin
+        return best if best is not None and best[1] >= MIN_MARGIN else None
 
 
 def _realised_margin(layout: Layout, x: np.ndarray, s: np.ndarray, lo2: np.ndarray, hi2: np.ndarray) -> float:
@@ -93,6 +127,33 @@ def _realised_margin(layout: Layout, x: np.ndarray, s: np.ndarray, lo2: np.ndarr
         return float(min(np.min(f2 / lo2 - 1.0, initial=np.inf), np.min(1.0 - f2 / hi2, initial=np.inf)))
 
 
+def gain_ceiling(layout: Layout, w: np.ndarray) -> float | None:
+    """An estimate of the largest |F(jw)| over ``w`` that a prefilter of the structure can reach (with its
+    DC gain, damping box and ``max_hf_gain``), or None where it is unbounded or nothing is fitted.
+
+    Sampled over CEILING_SAMPLES quasi-random prefilters of the box (times CEILING_SLACK): the global stage
+    uses it as a lower tracking bound |T0| >= |T_L| / ceiling, and an estimate is all it needs.
+    """
+    block = layout.prefilter
+    st = block.structure
+    if st.real_zeros + st.complex_zeros + st.real_poles + st.complex_poles == 0:
+        return None
+    lo, hi = block.bounds()
+    u = qmc.Sobol(block.size, scramble=True, seed=2).random(CEILING_SAMPLES)
+    X = lo + (hi - lo) * u
+    for name in ("zeros", "poles"):
+        sl = block.slices()[name]
+        X[:, sl.start - block.offset : sl.stop - block.offset] = np.sort(X[:, sl.start - block.offset : sl.stop - block.offset], axis=1)
+    Xf = np.zeros((CEILING_SAMPLES, layout.size))
+    Xf[:, block.offset :] = X
+    if st.max_hf_gain is not None:
+        Xf = Xf[block.log_hf_gain(Xf.T) <= np.log(st.max_hf_gain)]
+    if Xf.shape[0] == 0:
+        return None
+    ceiling = float(np.max(np.abs(block.evaluate(Xf.T[:, :, None], 1j * w)))) * CEILING_SLACK
+    return ceiling if ceiling < CEILING_UNBOUNDED else None
+
+
 def _top(layout: Layout, x: np.ndarray, wc: float) -> float:
     """The top coefficient of |D(jw)|^2 in powers of (w/wc)^2: prod (wc/p)^2 over real poles, (wc/w)^4 over pairs."""
     sl = layout.prefilter.slices()
@@ -100,8 +161,8 @@ def _top(layout: Layout, x: np.ndarray, wc: float) -> float:
     return float(np.exp(log_top))
 
 
-def _pole_placements(layout: Layout, x: np.ndarray, w: np.ndarray) -> list[np.ndarray]:
-    """``x`` itself, then POLE_PLACEMENTS copies with quasi-random prefilter poles over the band."""
+def _pole_placements(layout: Layout, x: np.ndarray, w: np.ndarray, n: int) -> list[np.ndarray]:
+    """``x`` itself, then ``n`` copies with quasi-random prefilter poles over the band."""
     block = layout.prefilter
     st, sl = block.structure, block.slices()
     out = [x]
@@ -110,7 +171,9 @@ def _pole_placements(layout: Layout, x: np.ndarray, w: np.ndarray) -> list[np.nd
         return out
     lo = max(np.log(st.box[0]), np.log(w[0]))
     hi = min(np.log(st.box[1]), np.log(w[-1]))
-    u = qmc.Sobol(n_real + 2 * n_pair, scramble=True, seed=1).random(POLE_PLACEMENTS)
+    if n == 0:
+        return out
+    u = qmc.Sobol(n_real + 2 * n_pair, scramble=True, seed=1).random(n)
     for row in u:
         y = x.copy()
         y[sl["poles"]] = np.sort(lo + (hi - lo) * row[:n_real])
@@ -141,7 +204,7 @@ class _Centre:
 
         self.cp = cp
         xs = (w / wc) ** 2
-        dense = (np.geomspace(w[0] / 100, w[-1] * 100, 400) / wc) ** 2
+        dense = (np.geomspace(w[0] / 100, w[-1] * 100, DENSE) / wc) ** 2
         V = np.vander(xs, m + 1, increasing=True)[:, 1:]
         self.a, self.t = cp.Variable(m), cp.Variable()
         self.inv_lo, self.inv_hi = cp.Parameter(int(has_lo.sum()), nonneg=True), cp.Parameter(int(has_hi.sum()),

@@ -40,12 +40,20 @@ from ..problem import Problem
 from ..spread import union
 from . import nyquist
 from .frequencies import stage_frequencies, subset
-from .prefilter import fit_prefilter
+from .prefilter import PrefilterFitter, gain_ceiling
 from .screen import Screen
 from .structure import Block, Layout
 from .windows import WindowBounds, window_bounds
 
 SHAPES_LOG2 = 12  # 4096 shapes
+COARSE_ROWS = 32  # phase rows per frequency of the first pass over every shape
+EXACT = 64  # shapes of the second pass, each at its own phases
+REFINE_SIGMAS = (0.5, 0.35, 0.2)  # log-corner spread of the refinement rounds around the elite shapes
+ELITE, PER_ELITE = 16, 24  # elite shapes per round, and perturbations of each
+UNREALISABLE = 1e6  # rank penalty of a shape without a realisable prefilter
+SEED_SCAN = 400  # shapes of the coarse ranking scanned for realisable seeds
+ELITE_SCAN = 48  # best shapes checked for a realisable prefilter when the elite is chosen
+QUICK_PLACEMENTS = 4  # pole placements of that quick prefilter check
 GAIN_MARGIN_DB = 0.5  # into an allowed gain interval, at most half its width
 MIN_WIDTH_DB = 0.2  # narrower allowed intervals are ignored
 INTERVALS = 3  # candidates per shape: the lowest allowed intervals
@@ -54,7 +62,7 @@ NEAR, FAR = 0.7, 2.0  # the first half of the starts differ by NEAR in the contr
 # (Euclidean), the second half by FAR from every start taken: the best-ranked shapes, then other basins
 WALK = 3000  # at most this many candidates are examined for stability
 FIT_MARGIN = -0.05  # a prefilter fit within 5 % of the bounds (0.2 dB) is close enough for the NLP
-MAX_FITS = 40  # and at most this many get a prefilter fit (about 60 ms each)
+MAX_FITS = 100  # and at most this many get a quick prefilter fit (about 13 ms each)
 SEGMENT_CHUNK = 128  # shapes per block of the segment pole test
 ALL_ROWS = 100  # without the crossing rule, families up to this size have every loop pole-tested per segment
 NYQUIST_POINTS = 600  # log-spaced frequencies over the check range for the crossing count
@@ -210,30 +218,86 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
     block = layout.controller
     wd = np.asarray(problem.grid.design, dtype=float)
     X = draw_shapes(block, (wd[0], wd[-1]), SHAPES_LOG2, seed)
-    L1 = block.evaluate(X.T[:, :, None], 1j * w) * P0H[None, :]
-    phase = np.degrees(block.phase(X.T[:, :, None], w) + np.angle(P0H)[None, :])
-    bounds = window_bounds(problem, design_family, w, phase)
-    a_lo, _ = allowed_gains(bounds, L1, phase)
-    clear = np.any(~np.isnan(a_lo), axis=1)  # the stability test is for shapes that clear the bounds
-    unstable = _nyquist_forbidden(problem, layout, design_family, X[clear])
-    if unstable is not None:
-        full = [np.full((X.shape[0], max(u.shape[1], 1)), np.nan) for u in unstable]
-        for f, u in zip(full, unstable):
-            f[clear, : u.shape[1]] = u
-        unstable = (full[0], full[1])
-    a_lo, a_hi = allowed_gains(bounds, L1, phase, unstable)
-    a_lo, a_hi = np.where(clear[:, None], a_lo, np.nan), np.where(clear[:, None], a_hi, np.nan)
-    gains_db = candidate_gains(a_lo, a_hi)
-    shape_of, slot = np.nonzero(~np.isnan(gains_db))
-    lg = gains_db[shape_of, slot] / 20 * np.log(10)
+    loops = lambda Y: (block.evaluate(Y.T[:, :, None], 1j * w) * P0H[None, :],
+                       np.degrees(block.phase(Y.T[:, :, None], w) + np.angle(P0H)[None, :]))
+    L1, phase = loops(X)
     corner_rows = np.stack([np.argmax(np.abs(P), 0), np.argmin(np.abs(P), 0)])
     corners = np.concatenate([P[corner_rows, np.arange(w.size)].T, P[design_family.nominal_rows].T], axis=1)
-    obj = _objective(problem, layout, X[shape_of], lg, w, corners, x_ref)
-    order = np.argsort(obj, kind="stable")
+    ceiling = gain_ceiling(layout, w)
+    estimate = lambda Y, L, ph, n_rows: _estimate(problem, layout, design_family, Y, L, ph, w, corners, x_ref, n_rows,
+                                                  ceiling)
+    # pass 1: every shape against bounds on COARSE_ROWS rows per frequency
+    coarse = estimate(X, L1, phase, COARSE_ROWS)
+    seconds = coarse.bounds.seconds
+    # pass 2: the EXACT best distinct shapes, each against the bounds at its own phases (a tracking bound's
+    # edge can move by dB per degree); then REFINE rounds around the best of them (cross-entropy style)
+    fitter = PrefilterFitter(problem, layout, screen)
+
+    def quick_ok(xg: np.ndarray) -> bool:
+        fit = fitter.fit(np.concatenate([xg, _prefilter_guess(layout, wd)]), placements=QUICK_PLACEMENTS)
+        return fit is not None and fit[1] >= FIT_MARGIN
+
+    ranked_coarse = _distinct_shapes(coarse.shape[np.argsort(coarse.obj, kind="stable")], X.shape[0])
+    top = ranked_coarse[:EXACT]
+    # seeds: the best shapes, in the coarse ranking, whose prefilter the structure can realise (the spread
+    # bound assumes a prefilter of any shape; a structure with F(inf) <= 1 cannot lift a sagging |T|)
+    seeds = []
+    if fitter.active:
+        first = {int(s): i for i, s in reversed(list(enumerate(coarse.shape)))}
+        for s in ranked_coarse[: SEED_SCAN]:
+            xg = X[s].copy()
+            xg[0] = coarse.lg[first[int(s)]]
+            if int(s) not in set(top.tolist()) and quick_ok(xg):
+                seeds.append(int(s))
+            if len(seeds) >= ELITE:
+                break
+    top = np.concatenate([top, np.array(seeds, dtype=int)])
+    if top.size == 0:  # no shape clears the bounds: nothing to refine
+        return _no_start(problem, X, L1, phase, coarse, w, seconds, t0, progress)
+    pool, pool_est = X[top], estimate(X[top], L1[top], phase[top], top.size)
+    seconds += pool_est.bounds.seconds
+    rng = np.random.default_rng(seed)
+    lo_b, hi_b = block.bounds()
+    # shape (pool row) -> whether a prefilter of the structure can place its spread; the seeds were checked
+    realisable = {EXACT + k: True for k in range(len(seeds))}
+
+    def prefilter_ok(i: int) -> bool:
+        if i not in realisable:
+            c = int(np.argmin(np.where(pool_est.shape == i, pool_est.obj, np.inf)))
+            xg = pool[i].copy()
+            xg[0] = pool_est.lg[c]
+            realisable[i] = not fitter.active or quick_ok(xg)
+        return realisable[i]
+
+    for sigma in REFINE_SIGMAS:
+        ranked_shapes = _distinct_shapes(pool_est.shape[np.argsort(pool_est.obj, kind="stable")], pool.shape[0])
+        elite = _realisable_first(ranked_shapes, prefilter_ok, realisable)
+        if elite.size == 0:
+            break  # no realisable prefilter among the best shapes: nothing to refine
+        Y = _perturb(block, pool[elite], sigma, PER_ELITE, rng, lo_b, hi_b)
+        est = estimate(Y, *loops(Y), Y.shape[0])
+        seconds += est.bounds.seconds
+        est.shape = est.shape + pool.shape[0]
+        pool = np.vstack([pool, Y])
+        pool_est = _Estimates(np.concatenate([pool_est.shape, est.shape]), np.concatenate([pool_est.lg, est.lg]),
+                              np.concatenate([pool_est.obj, est.obj]), pool_est.bounds, None)
+    # shapes whose prefilter the quick check found unrealisable go after every other estimated shape
+    ranked_shapes = _distinct_shapes(pool_est.shape[np.argsort(pool_est.obj, kind="stable")], pool.shape[0])
+    _realisable_first(ranked_shapes, prefilter_ok, realisable)
+    penalty = np.array([UNREALISABLE if realisable.get(int(i)) is False else 0.0 for i in pool_est.shape])
+    ranked = np.argsort(pool_est.obj + penalty, kind="stable")
+    rest = np.argsort(coarse.obj, kind="stable")
+    X = np.vstack([pool, X])
+    shape_of = np.concatenate([pool_est.shape[ranked], coarse.shape[rest] + pool.shape[0]])
+    lg = np.concatenate([pool_est.lg[ranked], coarse.lg[rest]])
+    obj = np.concatenate([pool_est.obj[ranked], coarse.obj[rest]])
+    order = np.arange(obj.size)
+    bounds = coarse.bounds
     starts: list[np.ndarray] = []
     chosen = [np.asarray(x[: block.size]) for x in (taken or [])]
     nominal_rows = screen.family.nominal_rows
     fallback: list[tuple[float, np.ndarray, np.ndarray]] = []  # (margin, x, xg): prefilter fits that miss
+    unfitted: list[tuple[np.ndarray, np.ndarray]] = []  # (xg, x): stable, no prefilter fit at all
     examined = fits = 0
     best = np.inf
     for c in order[:WALK]:
@@ -247,31 +311,116 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
         if not _stable(screen, block, xg, nominal_rows):
             continue
         fits += 1
-        fit = fit_prefilter(problem, layout, screen, np.concatenate([xg, _prefilter_guess(layout, wd)]))
-        if fit is None or not _stable(screen, block, xg):
+        guess = np.concatenate([xg, _prefilter_guess(layout, wd)])
+        if not _stable(screen, block, xg):
             continue
-        x, margin = fit
+        quick = fitter.fit(guess, placements=QUICK_PLACEMENTS)
+        if quick is None:
+            unfitted.append((xg, guess))
+            continue
+        fit = fitter.fit(guess) if quick[1] >= FIT_MARGIN else quick
+        x, margin = fit if fit is not None else quick
         if margin < FIT_MARGIN:
             fallback.append((margin, x, xg))
             continue
         chosen.append(xg)
         starts.append(x)
         best = min(best, float(obj[c]))
-    for margin, x, xg in sorted(fallback, key=lambda f: -f[0]):
+    # then fits that miss the bounds, best margin first; then, if nothing else, stable loops whose prefilter
+    # no LP could place (the NLP, which moves G and F together, may still; it names the binding specs if not)
+    later = [(x, xg) for _, x, xg in sorted(fallback, key=lambda f: -f[0])] + [(g, xg) for xg, g in unfitted]
+    for x, xg in later:
         if len(starts) >= n_starts:
             break
         if all(np.linalg.norm(xg - y) >= _distinct(len(starts), n_starts) for y in chosen):
             chosen.append(xg)
             starts.append(x)
-    result = StageResult(starts, X.shape[0], int(np.sum(np.any(~np.isnan(gains_db), axis=1))), examined,
+    result = StageResult(starts, X.shape[0], int(np.unique(coarse.shape).size), examined,
                          time.perf_counter() - t0, best)
     if not starts:
-        result.binding = _binding_specs(problem, bounds, L1, phase, unstable)
+        result.binding = _binding_specs(problem, bounds, L1, phase, coarse.unstable)
     if progress:
-        progress(f"global stage: {result.shapes} shapes, {result.feasible} clear the bounds at "
-                 f"{w.size} frequencies, {examined} examined, {len(starts)} starts "
-                 f"({result.seconds:.2f} s, bounds {bounds.seconds:.2f} s)")
+        progress(f"global stage: {result.shapes} shapes, {result.feasible} of the first {2**SHAPES_LOG2} clear "
+                 f"the bounds at {w.size} frequencies, {examined} examined, {len(starts)} starts "
+                 f"({result.seconds:.2f} s, bounds {seconds:.2f} s)")
     return result
+
+
+@dataclass
+class _Estimates:
+    shape: np.ndarray  # (n,) index of each candidate's shape
+    lg: np.ndarray  # (n,) natural log gain of each candidate
+    obj: np.ndarray  # (n,) its estimated objective
+    bounds: WindowBounds
+    unstable: tuple[np.ndarray, np.ndarray] | None
+
+
+def _estimate(problem, layout, design_family, X, L1, phase, w, corners, x_ref, n_rows, ceiling) -> _Estimates:
+    """Candidates (shape, gain, objective estimate) of shapes ``X`` against bounds on ``n_rows`` phase rows."""
+    bounds = window_bounds(problem, design_family, w, phase, n_phase=n_rows, f_ceiling=ceiling)
+    a_lo, _ = allowed_gains(bounds, L1, phase)
+    clear = np.any(~np.isnan(a_lo), axis=1)  # the stability test is for shapes that clear the bounds
+    unstable = _nyquist_forbidden(problem, layout, design_family, X[clear])
+    if unstable is not None:
+        full = [np.full((X.shape[0], max(u.shape[1], 1)), np.nan) for u in unstable]
+        for f, u in zip(full, unstable):
+            f[clear, : u.shape[1]] = u
+        unstable = (full[0], full[1])
+    a_lo, a_hi = allowed_gains(bounds, L1, phase, unstable)
+    gains_db = candidate_gains(np.where(clear[:, None], a_lo, np.nan), np.where(clear[:, None], a_hi, np.nan))
+    shape_of, slot = np.nonzero(~np.isnan(gains_db))
+    lg = gains_db[shape_of, slot] / 20 * np.log(10)
+    obj = _objective(problem, layout, X[shape_of], lg, w, corners, x_ref)
+    return _Estimates(shape_of, lg, obj, bounds, unstable)
+
+
+def _no_start(problem, X, L1, phase, coarse, w, seconds, t0, progress) -> StageResult:
+    result = StageResult([], X.shape[0], 0, 0, time.perf_counter() - t0, np.inf)
+    result.binding = _binding_specs(problem, coarse.bounds, L1, phase, coarse.unstable)
+    if progress:
+        progress(f"global stage: {X.shape[0]} shapes, none clears the bounds at {w.size} frequencies "
+                 f"({result.seconds:.2f} s, bounds {seconds:.2f} s)")
+    return result
+
+
+def _realisable_first(ranked: np.ndarray, check, known: dict) -> np.ndarray:
+    """The first ELITE shapes of ``ranked`` with a realisable prefilter: shapes already known count at no
+    cost, at most ELITE_SCAN others are checked (``check(i)``)."""
+    out, checks = [], 0
+    for i in ranked:
+        i = int(i)
+        if i not in known:
+            if checks >= ELITE_SCAN:
+                continue
+            checks += 1
+        if check(i):
+            out.append(i)
+        if len(out) >= ELITE:
+            break
+    return np.array(out, dtype=int)
+
+
+def _perturb(block: Block, elite: np.ndarray, sigma: float, n: int, rng: np.random.Generator,
+             lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``n`` perturbations of each elite shape: log corners by N(0, sigma), dampings by N(0, sigma/4), in the
+    box, corners sorted within their group; log gain 0."""
+    sl = block.slices()
+    Y = np.repeat(elite, n, axis=0)
+    damp = np.zeros(block.size, bool)
+    for name in ("czeros", "cpoles"):
+        damp[sl[name].start + 1 : sl[name].stop : 2] = True
+    Y = Y + rng.normal(0.0, 1.0, Y.shape) * np.where(damp, sigma / 4, sigma)
+    Y = np.clip(Y, lo, hi)
+    Y[:, 0] = 0.0
+    for name in ("zeros", "poles"):
+        Y[:, sl[name]] = np.sort(Y[:, sl[name]], axis=1)
+    return Y
+
+
+def _distinct_shapes(ranked: np.ndarray, n: int) -> np.ndarray:
+    """The first ``n`` distinct values of ``ranked`` (shape indices in rank order)."""
+    _, first = np.unique(ranked, return_index=True)
+    return ranked[np.sort(first)][:n]
 
 
 def _distinct(taken: int, n_starts: int) -> float:

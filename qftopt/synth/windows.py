@@ -7,7 +7,8 @@ the founding problem at 0.05 rad/s the edge is at 30.3 dB for -90 degrees, 28.4 
 design frequency before it asks for a bound, so each frequency gets its own rows
 (:func:`qftopt.qft.spec_bound` per row): half of them evenly over the candidates' phase range
 (the whole circle where the phases spread over it), half at the quantiles of the candidates'
-phases, where most shapes are. A candidate takes the bound of its nearest row.
+phases, where most shapes are. A candidate takes the bound of its nearest row. With no more
+candidates than rows, every candidate gets a row at its own phase, and its bound is exact.
 """
 
 from __future__ import annotations
@@ -18,11 +19,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import qft
+from .. import specs as sp
 from ..family import PlantFamily
 from ..problem import Problem
 from ..spread import union
 
 N_PHASE = 64  # rows per frequency
+OUTLINE_ALL = 96  # templates of at most this many plants are used whole
+DIRECTIONS = 48
+PHASE_BINS = 24
 
 
 @dataclass(frozen=True)
@@ -62,6 +67,53 @@ class WindowBounds:
         return lo[j, k], hi[j, k]
 
 
+def _floor_bound(problem: Problem, ratio: np.ndarray, P: np.ndarray, H: complex, w: float,
+                 f_ceiling: float) -> tuple[np.ndarray, np.ndarray]:
+    """Forbidden |L0| (dB) where some plant's |T0_i| < |T_L| / f_ceiling, at one frequency; (n_phase, n_int)."""
+    spec = next((s for s in problem.specs if s.kind == "tracking"), None)
+    n_phase = ratio.shape[0]
+    if spec is None or not sp.applies(spec, np.array([w]))[0]:
+        return np.full((n_phase, 1), np.nan), np.full((n_phase, 1), np.nan)
+    alpha, beta = qft.lft_coefficients("tracking", P, H)
+    gamma = float(sp.tracking_bounds(spec, np.array([w]), problem.constants)[1][0]) / f_ceiling
+    au = alpha[None, :] * ratio
+    # |f|^2 - gamma^2 = (A m^2 + B m + C) / |1 + u m|^2; forbidden where it is negative
+    A = np.abs(au) ** 2 - gamma**2 * np.abs(ratio) ** 2
+    B = 2.0 * np.real(au * np.conj(beta[None, :]) - gamma**2 * ratio)
+    C = np.broadcast_to(np.abs(beta) ** 2 - gamma**2, A.shape)
+    lo, hi = qft.quadratic_forbidden(-A, -B, -C)
+    return union(lo.reshape(n_phase, -1), hi.reshape(n_phase, -1))
+
+
+def outline(P: np.ndarray, nominal: int) -> np.ndarray:
+    """Rows of the plants on a template's outline in Nichols coordinates (phase in degrees, magnitude in dB,
+    relative to the nominal plant): the extremes along DIRECTIONS directions (the convex hull) and, in each of
+    PHASE_BINS phase slices, the largest and smallest magnitude (the outline's concave parts), plus the nominal.
+
+    A closed-loop magnitude is a Moebius function of each plant's loop, so its extremes over a connected
+    template lie on the template's boundary; the interior plants change no bound. Families of at most
+    OUTLINE_ALL plants are kept whole. The global stage only estimates: the NLP's dense screen sees every plant.
+    """
+    if P.size <= OUTLINE_ALL:
+        return np.arange(P.size)
+    with np.errstate(all="ignore"):
+        r = P / P[nominal]
+    ph, mag = np.degrees(np.angle(r)), 20 * np.log10(np.abs(r))
+    ok = np.isfinite(ph) & np.isfinite(mag)
+    if not np.any(ok):
+        return np.arange(P.size)
+    idx = np.nonzero(ok)[0]
+    ph, mag = ph[ok], mag[ok]
+    theta = np.linspace(0, 2 * np.pi, DIRECTIONS, endpoint=False)
+    picks = [idx[np.argmax(np.cos(theta)[:, None] * ph[None, :] + np.sin(theta)[:, None] * mag[None, :], axis=1)]]
+    edges = np.linspace(ph.min(), ph.max() + 1e-9, PHASE_BINS + 1)
+    b = np.clip(np.searchsorted(edges, ph, side="right") - 1, 0, PHASE_BINS - 1)
+    for k in np.unique(b):
+        sel = np.nonzero(b == k)[0]
+        picks.append(idx[sel[[np.argmax(mag[sel]), np.argmin(mag[sel])]]])
+    return np.unique(np.concatenate(picks + [np.array([nominal])]))
+
+
 def _pad(arrays: list[np.ndarray], width: int) -> np.ndarray:
     out = np.full((len(arrays), arrays[0].shape[0], width), np.nan)
     for j, a in enumerate(arrays):
@@ -70,12 +122,15 @@ def _pad(arrays: list[np.ndarray], width: int) -> np.ndarray:
 
 
 def window_bounds(problem: Problem, family: PlantFamily, w: np.ndarray, phase_deg: np.ndarray,
-                  n_phase: int = N_PHASE) -> WindowBounds:
+                  n_phase: int = N_PHASE, f_ceiling: float | None = None) -> WindowBounds:
     """Bounds of every spec over ``family`` at the frequencies ``w`` on windows covering ``phase_deg``.
 
     Parameters
     ----------
     phase_deg : (n_candidates, n_freq) continuous phases (degrees) of the candidate nominal loops.
+    f_ceiling : the largest |F(jw)| that the prefilter structure can reach, if finite: then the tracking
+        spec also asks |T0_i| >= |T_L| / f_ceiling for every plant, T0 = G P/(1 + G P H) (the spread
+        bound alone assumes a prefilter of any shape).
     """
     t0 = time.perf_counter()
     w = np.asarray(w, dtype=float)
@@ -84,20 +139,29 @@ def window_bounds(problem: Problem, family: PlantFamily, w: np.ndarray, phase_de
         need_pd = any(s.kind == "disturbance" for s in problem.specs)
         Pd_all = family.response(w, "disturbance") if need_pd else None
     H_all = problem.sensor_response(w)
-    even = np.linspace(phase_deg.min(axis=0), phase_deg.max(axis=0), n_phase // 2, axis=1)
-    quantiles = np.quantile(phase_deg, np.linspace(0.0, 1.0, n_phase - n_phase // 2), axis=0).T
-    row_phase = np.sort(np.concatenate([even, quantiles], axis=1), axis=1)
+    if phase_deg.shape[0] <= n_phase:  # a row at every candidate's own phase: exact for each of them
+        row_phase = np.sort(phase_deg.T, axis=1)
+    else:
+        even = np.linspace(phase_deg.min(axis=0), phase_deg.max(axis=0), n_phase // 2, axis=1)
+        quantiles = np.quantile(phase_deg, np.linspace(0.0, 1.0, n_phase - n_phase // 2), axis=0).T
+        row_phase = np.sort(np.concatenate([even, quantiles], axis=1), axis=1)
     combined_lo, combined_hi = [], []
     per_spec: dict[str, tuple[list, list]] = {s.label: ([], []) for s in problem.specs}
     for j, wj in enumerate(w):
         phases = row_phase[j]
-        P = P_all[:, j]
-        ratio = np.exp(1j * np.radians(phases))[:, None] * (P / P[family.nominal])[None, :]
+        keep = outline(P_all[:, j], family.nominal)
+        P = P_all[keep, j]
+        ratio = np.exp(1j * np.radians(phases))[:, None] * (P / P_all[family.nominal, j])[None, :]
         los, his = [], []
         for spec in problem.specs:
-            lo, hi = qft.spec_bound(spec, problem, ratio, P, H_all[j], wj, None if Pd_all is None else Pd_all[:, j])
+            Pd = None if Pd_all is None else Pd_all[keep, j]
+            lo, hi = qft.spec_bound(spec, problem, ratio, P, H_all[j], wj, Pd)
             per_spec[spec.label][0].append(lo)
             per_spec[spec.label][1].append(hi)
+            los.append(lo)
+            his.append(hi)
+        if f_ceiling is not None:  # the prefilter cannot lift |T| above f_ceiling |T0|
+            lo, hi = _floor_bound(problem, ratio, P, H_all[j], wj, f_ceiling)
             los.append(lo)
             his.append(hi)
         lo, hi = union(np.concatenate(los, 1), np.concatenate(his, 1))
