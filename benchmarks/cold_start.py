@@ -38,7 +38,8 @@ def objective_text(problem: pb.Problem, sol) -> str:
         return "-"
     g = sol.design.controller
     if problem.objective.minimize == "gain_at":
-        return f"|G(j{problem.objective.frequency:g})| = {20 * np.log10(abs(g.freqresp(problem.objective.frequency))):.2f} dB"
+        w = problem.objective.frequency
+        return f"\\|G(j{w:g})\\| = {20 * np.log10(abs(g.freqresp(w))):.2f} dB"
     if problem.objective.minimize == "hf_gain":
         return f"k_hf = {20 * np.log10(g.gain):.2f} dB (r = {g.relative_degree})"
     return f"{problem.objective.minimize} = {sol.best.objective:.4f}"
