@@ -18,7 +18,6 @@ from .lti import TF
 from .poly import NotRational, Rational, padd, pmul, rational_exp, scaled_roots, to_descending
 from .problem import Problem
 
-
 RESPONSE_ROWS = 64  # plants per block of a frequency-response evaluation
 
 

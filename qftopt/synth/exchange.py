@@ -29,7 +29,8 @@ MAX_ROUNDS = 15
 MAX_FAILURES = 3  # a round that stops at IPOPT's iteration cap continues from its last iterate, this often in a row
 ADD_PER_SPEC = 8  # new plants per violated spec and round
 INITIAL_ROWS_PER_SPEC = 3
-DIVERGED = 0.25  # a start whose design destabilises this fraction of the family is abandoned
+DIVERGED = 0.25  # a round whose design destabilises this fraction of the family is undone
+TRUST = 0.5  # log units: the trust region of the round after such a round (halved up to three times)
 NOISE_TOLERANCE = 2e-3  # log-squared units (0.009 dB): the noise peak between working points
 
 
@@ -192,10 +193,13 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
         add_crossing_sides(screen, layout, x[: layout.size], ws, _working_rows(ws, screen))
     nres = None
     failures = 0
+    x_stable = x if np.all(screen.max_real_part(layout.controller.to_tf(x[: layout.size]))
+                           <= -problem.grid.min_decay) else None
+    trust = None
     for index in range(MAX_ROUNDS):
-        warm = (nres.lam_g, nres.lam_x) if nres is not None and nres.success else None
+        warm = (nres.lam_g, nres.lam_x) if nres is not None and nres.success and trust is None else None
         nres = nlp.solve(layout, _blocks(problem, screen, ws), x, obj.minimize, margin=MARGIN,
-                         frequency=obj.frequency, x_ref=x_ref, warm=warm)
+                         frequency=obj.frequency, x_ref=x_ref, warm=warm, trust=trust)
         x = nres.x
         t0 = time.perf_counter()
         xd = x[: layout.size]
@@ -235,8 +239,15 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
         failures = 0 if nres.success else failures + 1
         if failures >= MAX_FAILURES or not np.all(np.isfinite(x)):
             break  # IPOPT stopped short (iteration cap) in several rounds in a row: abandon the start
-        if unstable.size > DIVERGED * screen.family.size:
-            break  # the iterates left the stable region for much of the family: abandon the start
+        if unstable.size == 0:
+            x_stable, trust = x, None
+        elif unstable.size > DIVERGED * screen.family.size:
+            # the round left the stable region for much of the family: back to the last stable design,
+            # whose critical frequencies the working set now holds, with a trust region that halves each time
+            trust = TRUST if trust is None else trust / 2
+            if x_stable is None or trust < TRUST / 8:
+                break
+            x = x_stable
     status = "infeasible" if nres is not None and nres.status == "Infeasible_Problem_Detected" else "not converged"
     # the last round's screen already belongs to the final x
     return StartResult(start, status, x, nres.objective if nres else np.inf, rounds,

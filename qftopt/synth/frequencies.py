@@ -53,8 +53,9 @@ def subset(family: PlantFamily, rows: np.ndarray) -> PlantFamily:
 
 def stage_frequencies(problem: Problem, family: PlantFamily, integrators: int) -> np.ndarray:
     """The design grid with its wide gaps filled (:func:`fill_gaps`), plus one point per decade of the check
-    grid above it, and below it too where the crossing rule does not hold for the nominal plants of ``family`` with ``integrators`` in the controller; off the
-    imaginary-axis poles of ``family``."""
+    grid above it, and below it too where the crossing rule does not hold for the nominal plants of
+    ``family`` with ``integrators`` in the controller; every spec's band edges; off the imaginary-axis
+    poles of ``family``."""
     design = fill_gaps(np.asarray(problem.grid.design, dtype=float))
     wc = np.asarray(problem.grid.check, dtype=float)
     decades = np.geomspace(wc[0], wc[-1], int(np.ceil(np.log10(wc[-1] / wc[0]))) + 1)
@@ -63,7 +64,9 @@ def stage_frequencies(problem: Problem, family: PlantFamily, integrators: int) -
     extra = decades[decades > design[-1]]
     if not nyquist.applies(subset(family, family.nominal_rows), integrators, float(wc[0])):
         extra = decades
-    return off_poles(family, np.union1d(design, extra))
+    # a spec's band edge (a disturbance spec up to 0.1 rad/s) is where it often binds
+    edges = [f for s in problem.specs for f in (s.min_frequency, s.max_frequency) if wc[0] < f < wc[-1]]
+    return off_poles(family, np.union1d(np.union1d(design, extra), edges))
 
 
 def off_poles(family: PlantFamily, w: np.ndarray) -> np.ndarray:

@@ -122,7 +122,7 @@ def objective_expr(layout: Layout, minimize: str, x, frequency: float | None, x_
 
 def solve(layout: Layout, blocks: list[SpecBlock], x0: np.ndarray, minimize: str, *, margin: float,
           frequency: float | None = None, x_ref: np.ndarray | None = None,
-          warm: tuple[list[np.ndarray], np.ndarray] | None = None) -> NLPResult:
+          warm: tuple[list[np.ndarray], np.ndarray] | None = None, trust: float | None = None) -> NLPResult:
     """Solve the NLP on the working set in ``blocks`` from ``x0`` (warm start).
 
     Parameters
@@ -132,6 +132,8 @@ def solve(layout: Layout, blocks: list[SpecBlock], x0: np.ndarray, minimize: str
     warm : multipliers of a previous solve (per block, and of the bounds). A block's
         pairs only grow at its end, so its old multipliers keep their places; new
         pairs start at zero.
+    trust : if given, every variable stays within this distance of ``x0`` (log units; a quarter of it for
+        dampings): a trust region for a round that follows one which left the stable region.
     """
     t0 = time.perf_counter()
     epigraph = minimize == "noise_effort"
@@ -140,6 +142,9 @@ def solve(layout: Layout, blocks: list[SpecBlock], x0: np.ndarray, minimize: str
     gg, ub = _constraints(layout, blocks, x, margin)
     lbx, ubx = layout.bounds()
     x0 = layout.clip(np.asarray(x0, dtype=float)[: layout.size])
+    if trust is not None:
+        step = np.where([name.endswith("damping") for name in layout.names()], trust / 4, trust)
+        lbx, ubx = np.maximum(lbx, x0 - step), np.minimum(ubx, x0 + step)
     if epigraph:
         lbx, ubx = np.append(lbx, -200.0), np.append(ubx, 200.0)
         x0 = np.append(x0, _epigraph_start(layout, blocks, x0))
