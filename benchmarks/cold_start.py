@@ -27,9 +27,18 @@ def variants(names: list[str]) -> list[tuple[str, pb.Problem]]:
     for name in names:
         p = dataclasses.replace(pb.load(ROOT / "problems" / f"{name}.toml"), reference=None)
         out.append((name, p))
-        if name == "pump_actuator":  # the richer prefilter of issue 8: 3 real poles, a complex zero pair
+        if name == "pump_actuator":
+            # a richer prefilter (3 real poles, a complex zero pair). With max_hf_gain = 1 it is not a superset of
+            # the bundled one: max_hf_gain bounds lim s^r F, r the relative degree, so with a third pole it bounds
+            # p1 p2 p3 / wz^2 (rad/s) and the pole cannot move out of the way. Compared without max_hf_gain too.
             richer = dataclasses.replace(p.prefilter, real_poles=3)
             out.append(("pump_actuator, prefilter 3 poles", dataclasses.replace(p, prefilter=richer)))
+            free = dataclasses.replace(p.prefilter, max_hf_gain=None)
+            out.append(("pump_actuator, no max_hf_gain", dataclasses.replace(p, prefilter=free)))
+            free3 = dataclasses.replace(free, real_poles=3)
+            out.append(("pump_actuator, no max_hf_gain, prefilter 3 poles", dataclasses.replace(p, prefilter=free3)))
+            richer_g = dataclasses.replace(p.controller, real_poles=3)
+            out.append(("pump_actuator, controller 3 poles", dataclasses.replace(p, controller=richer_g)))
     return out
 
 
@@ -49,12 +58,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--starts", default="1,2,4,8,64")
     ap.add_argument("--problems", default="pump_actuator,qft_toolbox_ex2,mass_spring")
+    ap.add_argument("--variant-starts", default="1,2,4,8", help="start counts for the pump's structure variants")
     args = ap.parse_args()
     counts = [int(s) for s in args.starts.split(",")]
     print("| problem | starts | status | objective | wall s | single starts certified by the screen |")
     print("|---|---:|---|---|---:|---:|")
+    variant_counts = [int(s) for s in args.variant_starts.split(",")]
     for name, problem in variants(args.problems.split(",")):
-        for n in counts:
+        for n in counts if "," not in name else variant_counts:
             t0 = time.perf_counter()
             sol = solve(problem, starts=n, seed=0, jobs=2)
             wall = time.perf_counter() - t0

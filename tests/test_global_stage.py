@@ -12,11 +12,11 @@ import json
 import numpy as np
 import pytest
 from conftest import ROOT
-from test_synth import run_cli
+from test_synth import ex2_peaks, run_cli
 
 from qftopt import family as fam
 from qftopt import problem as pb
-from qftopt.synth import shaping
+from qftopt.synth import nyquist, shaping, stablegains
 from qftopt.synth.structure import Layout
 from qftopt.synth.windows import window_bounds
 
@@ -57,7 +57,7 @@ def test_gain_interval_of_a_pure_gain_on_an_integrator(write_problem):
     L1 = family.response(w)[family.nominal][None, :]  # the shape of a pure gain: G1 = 1
     phase = np.degrees(np.angle(L1))
     bounds = window_bounds(prob, family, w, phase)
-    lo, hi = shaping.allowed_gains(bounds, L1, phase, shaping._nyquist_forbidden(prob, layout, family, np.zeros((1, 1))))
+    lo, hi = shaping.allowed_gains(bounds, L1, phase, stablegains.unstable_gains(prob, layout, family, np.zeros((1, 1))))
     k_min = np.sqrt(1 / beta**2 - w_lo**2)
     k_max = c * w_hi / np.sqrt(w_hi**2 - c**2)
     ok = ~np.isnan(lo[0])
@@ -72,7 +72,7 @@ def test_nyquist_gain_test_agrees_with_closed_loop_poles():
     w = np.geomspace(1e-3, 1e3, 2000)
     L1 = 1 / (1j * w + 1) ** 3
     phase = np.degrees(np.unwrap(np.angle(L1)))
-    lo, hi = shaping.nyquist.forbidden_gains(phase[None], 20 * np.log10(np.abs(L1))[None])
+    lo, hi = nyquist.forbidden_gains(phase[None], 20 * np.log10(np.abs(L1))[None])
     ok = ~np.isnan(lo[0])
     assert ok.sum() == 1 and hi[0][ok][0] == np.inf
     assert 10 ** (lo[0][ok][0] / 20) == pytest.approx(8.0, rel=1e-4)
@@ -85,27 +85,22 @@ def _without_reference(path) -> str:
     return text[: text.index("\n[reference]")] + "\n"
 
 
-def test_toolbox_ex2_cold_start_is_certified_at_default_flags(write_problem, tmp_path):
-    path = write_problem(_without_reference(ROOT / "problems" / "qft_toolbox_ex2.toml"))
-    out = tmp_path / "ex2.json"
+def _cold_solve(write_problem, tmp_path, name: str) -> dict:
+    """``qftopt solve`` at default flags on a bundled problem with its [reference] removed; the DESIGN.json."""
+    path = write_problem(_without_reference(ROOT / "problems" / f"{name}.toml"))
+    out = tmp_path / f"{name}.json"
     code, stdout, stderr = run_cli(["solve", str(path), "-o", str(out), "--quiet"])
     assert code == 0, stdout + stderr
-    d = json.loads(out.read_text())
-    w = np.geomspace(0.01, 1e5, 20000)
-    G = np.polyval(d["controller"]["num"], 1j * w) / np.polyval(d["controller"]["den"], 1j * w)
-    k, a = np.meshgrid(np.geomspace(1, 10, 13), np.geomspace(1, 10, 13))
-    P = (k.ravel() * a.ravel())[:, None] / (1j * w * (1j * w + a.ravel()[:, None]))
-    L = G * P
-    assert np.abs(L / (1 + L)).max() <= 1.2 * (1 + 1e-6)
-    assert np.abs(1 / (1 + L)).max() <= 2.0 * (1 + 1e-6)
+    return json.loads(out.read_text())
+
+
+def test_toolbox_ex2_cold_start_is_certified_at_default_flags(write_problem, tmp_path):
+    t_max, s_max = ex2_peaks(_cold_solve(write_problem, tmp_path, "qft_toolbox_ex2"))
+    assert t_max <= 1.2 * (1 + 1e-6) and s_max <= 2.0 * (1 + 1e-6)
 
 
 def test_mass_spring_cold_start_is_certified_at_default_flags(write_problem, tmp_path):
-    path = write_problem(_without_reference(ROOT / "problems" / "mass_spring.toml"))
-    out = tmp_path / "ms.json"
-    code, stdout, stderr = run_cli(["solve", str(path), "-o", str(out), "--quiet"])
-    assert code == 0, stdout + stderr
-    d = json.loads(out.read_text())
+    d = _cold_solve(write_problem, tmp_path, "mass_spring")
     w = np.geomspace(1e-3, 1e4, 20000)
     s = 1j * w
     num, den = d["controller"]["num"], d["controller"]["den"]

@@ -199,15 +199,19 @@ def test_classical_problem_is_solved_deterministically(tmp_path):
         outs.append(json.loads(out.read_text()))
     assert outs[0]["controller"]["num"] == outs[1]["controller"]["num"]
     assert outs[0]["prefilter"]["den"] == outs[1]["prefilter"]["den"]
-    # independent check of the margin spec |L/(1+L)| <= 1.2 over k, a in [1, 10] (13 x 13 grid)
-    d = outs[0]
+    t_max, s_max = ex2_peaks(outs[0])
+    assert t_max <= 1.2 * (1 + 1e-6) and s_max <= 2.0 * (1 + 1e-6)
+
+
+def ex2_peaks(design: dict) -> tuple[float, float]:
+    """max |L/(1+L)| and max |1/(1+L)| of a DESIGN.json on toolbox example 2, P = k a/(s(s+a)), over k, a in
+    [1, 10] (13 x 13 grid) and 20000 frequencies: an independent check of its margin and sensitivity specs."""
     w = np.geomspace(0.01, 1e5, 20000)
-    G = np.polyval(d["controller"]["num"], 1j * w) / np.polyval(d["controller"]["den"], 1j * w)
+    G = np.polyval(design["controller"]["num"], 1j * w) / np.polyval(design["controller"]["den"], 1j * w)
     k, a = np.meshgrid(np.geomspace(1, 10, 13), np.geomspace(1, 10, 13))
     P = (k.ravel() * a.ravel())[:, None] / (1j * w * (1j * w + a.ravel()[:, None]))
     L = G * P
-    assert np.abs(L / (1 + L)).max() <= 1.2 * (1 + 1e-6)
-    assert np.abs(1 / (1 + L)).max() <= 2.0 * (1 + 1e-6)
+    return float(np.abs(L / (1 + L)).max()), float(np.abs(1 / (1 + L)).max())
 
 
 def test_impossible_specs_are_reported_not_certified(write_problem, tmp_path):

@@ -10,20 +10,20 @@ log-gain intervals; their union over the design frequencies is one sort and swee
 (:func:`qftopt.spread.union`), and its complement is the set of gains for which
 the nominal loop clears every bound. No search over g is needed.
 
-Shapes are drawn from a scrambled Sobol sequence over the structure's corner
-frequencies (log-uniform over the search box, within a decade of the design band)
-and dampings. Within each group, corners are sorted (a symmetry). A quarter of the
-real corners are pinned at the top edge of the box, where they are effectively
-absent, so the shapes of every smaller structure are drawn too: a richer structure
-is never searched with fewer shapes than the one it contains.
+Shapes come from :mod:`.shapes` (Sobol draws, perturbations), the Nyquist test's unstable gains from
+:mod:`.stablegains`.
 
 Each shape gives a candidate at the lowest point of each of its first allowed gain
 intervals (plus a small margin). Candidates are ranked by the objective, which is
 monotone in g for ``gain_at`` and ``hf_gain`` and estimated on the template corners
-for ``noise_effort``. The starts are then taken in that order: the nominal closed
-loops must be stable, the prefilter is fitted by the convex step
-(:mod:`.prefilter`), the start must differ from those already taken, and every
-closed loop of the screened family must be stable.
+for ``noise_effort``. A first pass ranks every shape on COARSE_ROWS phase rows per
+frequency; the EXACT best are evaluated again, each at its own phases. The spread bound
+assumes a prefilter of any shape, so shapes are also checked for a prefilter that the
+structure can realise (the convex step of :mod:`.prefilter`, with few pole placements),
+and cross-entropy rounds perturb the best realisable shapes (REFINE_SIGMAS). The starts
+are then taken in rank order: the nominal closed loops must be stable, the prefilter is
+fitted, the start must differ from those already taken, and every closed loop of the
+screened family must be stable.
 """
 
 from __future__ import annotations
@@ -32,16 +32,15 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import qmc
 
 from .. import family as fam
-from ..poly import padd, pmul, scaled_roots, to_descending
 from ..problem import Problem
 from ..spread import union
-from . import nyquist
-from .frequencies import stage_frequencies, subset
+from .frequencies import stage_frequencies
 from .prefilter import PrefilterFitter, gain_ceiling
 from .screen import Screen
+from .shapes import draw_shapes, perturb
+from .stablegains import unstable_gains
 from .structure import Block, Layout
 from .windows import WindowBounds, window_bounds
 
@@ -51,21 +50,17 @@ EXACT = 64  # shapes of the second pass, each at its own phases
 REFINE_SIGMAS = (0.5, 0.35, 0.2)  # log-corner spread of the refinement rounds around the elite shapes
 ELITE, PER_ELITE = 16, 24  # elite shapes per round, and perturbations of each
 UNREALISABLE = 1e6  # rank penalty of a shape without a realisable prefilter
-SEED_SCAN = 400  # shapes of the coarse ranking scanned for realisable seeds
+SEED_SCAN = 200  # shapes of the coarse ranking scanned for realisable seeds
 ELITE_SCAN = 48  # best shapes checked for a realisable prefilter when the elite is chosen
 QUICK_PLACEMENTS = 4  # pole placements of that quick prefilter check
 GAIN_MARGIN_DB = 0.5  # into an allowed gain interval, at most half its width
 MIN_WIDTH_DB = 0.2  # narrower allowed intervals are ignored
 INTERVALS = 3  # candidates per shape: the lowest allowed intervals
-PIN = 0.25  # probability that a real corner is pinned at the box's top edge
-NEAR, FAR = 0.7, 2.0  # the first half of the starts differ by NEAR in the controller's log coordinates
-# (Euclidean), the second half by FAR from every start taken: the best-ranked shapes, then other basins
+NEAR, FAR = 0.7, 2.0  # by turns, a start differs by NEAR or by FAR from every start taken (Euclidean, in the
+# controller's log coordinates): the best-ranked shapes, then other basins
 WALK = 3000  # at most this many candidates are examined for stability
 FIT_MARGIN = -0.05  # a prefilter fit within 5 % of the bounds (0.2 dB) is close enough for the NLP
 MAX_FITS = 100  # and at most this many get a quick prefilter fit (about 13 ms each)
-SEGMENT_CHUNK = 128  # shapes per block of the segment pole test
-ALL_ROWS = 100  # without the crossing rule, families up to this size have every loop pole-tested per segment
-NYQUIST_POINTS = 600  # log-spaced frequencies over the check range for the crossing count
 
 
 @dataclass
@@ -88,35 +83,6 @@ def _binding_specs(problem: Problem, bounds: WindowBounds, L1: np.ndarray, phase
         if not np.any(~np.isnan(lo)):
             out.append(spec.label)
     return out
-
-
-def draw_shapes(block: Block, band: tuple[float, float], n_log2: int, seed: int) -> np.ndarray:
-    """Quasi-random shapes of ``block`` with log gain 0, shape (2**n_log2, block.size).
-
-    Corner frequencies are log-uniform over the box within a decade of ``band`` (rad/s).
-    """
-    st = block.structure
-    lo = max(np.log(st.box[0]), np.log(band[0] / 10))
-    hi = min(np.log(st.box[1]), np.log(band[1] * 10))
-    if lo >= hi:
-        lo, hi = np.log(st.box[0]), np.log(st.box[1])
-    dims = st.real_zeros + st.real_poles + 2 * (st.complex_zeros + st.complex_poles)
-    n = 2**n_log2 if dims else 1  # a pure gain (with integrators) has one shape
-    u = qmc.Sobol(max(dims, 1), scramble=True, seed=seed).random_base2(n_log2)[:n, :dims]
-    rng = np.random.default_rng(seed)
-    X = np.zeros((n, block.size))
-    col, k = int(block.free_gain), 0
-    for count in (st.real_zeros, st.real_poles):
-        v = lo + (hi - lo) * u[:, k : k + count]
-        v = np.where(rng.random(v.shape) < PIN, np.log(st.box[1]), v)
-        X[:, col : col + count] = np.sort(v, axis=1)
-        col, k = col + count, k + count
-    d0, d1 = st.damping
-    for _ in range(st.complex_zeros + st.complex_poles):
-        X[:, col] = lo + (hi - lo) * u[:, k]
-        X[:, col + 1] = d0 + (d1 - d0) * u[:, k + 1]
-        col, k = col + 2, k + 2
-    return X
 
 
 def allowed_gains(bounds: WindowBounds, L1: np.ndarray, phase: np.ndarray,
@@ -274,7 +240,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
         elite = _realisable_first(ranked_shapes, prefilter_ok, realisable)
         if elite.size == 0:
             break  # no realisable prefilter among the best shapes: nothing to refine
-        Y = _perturb(block, pool[elite], sigma, PER_ELITE, rng, lo_b, hi_b)
+        Y = perturb(block, pool[elite], sigma, PER_ELITE, rng, lo_b, hi_b)
         est = estimate(Y, *loops(Y), Y.shape[0])
         seconds += est.bounds.seconds
         est.shape = est.shape + pool.shape[0]
@@ -306,7 +272,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
         examined += 1
         xg = X[shape_of[c]].copy()
         xg[0] = lg[c]
-        if chosen and min(np.linalg.norm(xg - y) for y in chosen) < _distinct(len(starts), n_starts):
+        if chosen and min(np.linalg.norm(xg - y) for y in chosen) < _distinct(len(starts)):
             continue
         if not _stable(screen, block, xg, nominal_rows):
             continue
@@ -332,7 +298,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
     for x, xg in later:
         if len(starts) >= n_starts:
             break
-        if all(np.linalg.norm(xg - y) >= _distinct(len(starts), n_starts) for y in chosen):
+        if all(np.linalg.norm(xg - y) >= _distinct(len(starts)) for y in chosen):
             chosen.append(xg)
             starts.append(x)
     result = StageResult(starts, X.shape[0], int(np.unique(coarse.shape).size), examined,
@@ -360,7 +326,7 @@ def _estimate(problem, layout, design_family, X, L1, phase, w, corners, x_ref, n
     bounds = window_bounds(problem, design_family, w, phase, n_phase=n_rows, f_ceiling=ceiling)
     a_lo, _ = allowed_gains(bounds, L1, phase)
     clear = np.any(~np.isnan(a_lo), axis=1)  # the stability test is for shapes that clear the bounds
-    unstable = _nyquist_forbidden(problem, layout, design_family, X[clear])
+    unstable = unstable_gains(problem, layout, design_family, X[clear])
     if unstable is not None:
         full = [np.full((X.shape[0], max(u.shape[1], 1)), np.nan) for u in unstable]
         for f, u in zip(full, unstable):
@@ -400,32 +366,16 @@ def _realisable_first(ranked: np.ndarray, check, known: dict) -> np.ndarray:
     return np.array(out, dtype=int)
 
 
-def _perturb(block: Block, elite: np.ndarray, sigma: float, n: int, rng: np.random.Generator,
-             lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """``n`` perturbations of each elite shape: log corners by N(0, sigma), dampings by N(0, sigma/4), in the
-    box, corners sorted within their group; log gain 0."""
-    sl = block.slices()
-    Y = np.repeat(elite, n, axis=0)
-    damp = np.zeros(block.size, bool)
-    for name in ("czeros", "cpoles"):
-        damp[sl[name].start + 1 : sl[name].stop : 2] = True
-    Y = Y + rng.normal(0.0, 1.0, Y.shape) * np.where(damp, sigma / 4, sigma)
-    Y = np.clip(Y, lo, hi)
-    Y[:, 0] = 0.0
-    for name in ("zeros", "poles"):
-        Y[:, sl[name]] = np.sort(Y[:, sl[name]], axis=1)
-    return Y
-
-
 def _distinct_shapes(ranked: np.ndarray, n: int) -> np.ndarray:
     """The first ``n`` distinct values of ``ranked`` (shape indices in rank order)."""
     _, first = np.unique(ranked, return_index=True)
     return ranked[np.sort(first)][:n]
 
 
-def _distinct(taken: int, n_starts: int) -> float:
-    """The distance that the next start must keep from those taken (see NEAR, FAR)."""
-    return NEAR if taken < (n_starts + 1) // 2 else FAR
+def _distinct(taken: int) -> float:
+    """The distance that the next start must keep from those taken: NEAR and FAR by turns (the best-ranked
+    shapes, then other basins), so that the starts of a smaller --starts are the first of a larger one."""
+    return NEAR if taken % 2 == 0 else FAR
 
 
 def _stable(screen: Screen, block: Block, xg: np.ndarray, rows: np.ndarray | None = None) -> bool:
@@ -435,80 +385,6 @@ def _stable(screen: Screen, block: Block, xg: np.ndarray, rows: np.ndarray | Non
         return bool(np.all(screen.max_real_part(block.to_tf(xg), rows) <= -screen.problem.grid.min_decay))
     except fam.NotRational:
         return True
-
-
-def _nyquist_forbidden(problem: Problem, layout: Layout, design_family: fam.PlantFamily, X: np.ndarray):
-    """Gains (dB) that make the nominal loop of some model unstable, per shape.
-
-    Where the crossing rule of :mod:`.nyquist` applies, the crossing count decides. Elsewhere
-    (open-loop unstable plants, two or more integrators) the gains at which a closed-loop pole can
-    cross the imaginary axis are those where L1 is real and negative, 1/|L1| at its -180 degree
-    crossings: between two of them stability cannot change, so one pole test per segment decides
-    it. None for delay plants (no poles to test); the walk then leaves stability to the NLP's screen.
-    """
-    block = layout.controller
-    wc = np.asarray(problem.grid.check, dtype=float)
-    rows = design_family.nominal_rows
-    sub = subset(design_family, rows)
-    applies = nyquist.applies(sub, block.structure.integrators, wc[0])
-    if not applies and design_family.size <= ALL_ROWS:  # small families: test every plant's loop
-        sub = subset(design_family, np.arange(design_family.size))
-    w = np.geomspace(wc[0], wc[-1], NYQUIST_POINTS)
-    PH = sub.response(w) * problem.sensor_response(w)[None, :]
-    g_phase = np.degrees(block.phase(X.T[:, :, None], w))
-    g_mag = 20 * np.log10(np.abs(block.evaluate(X.T[:, :, None], 1j * w)))
-    loops = [(g_phase + ph[None, :], g_mag + mag[None, :])
-             for ph, mag in zip(np.degrees(np.unwrap(np.angle(PH), axis=1)), 20 * np.log10(np.abs(PH)))]
-    if applies:
-        parts = [nyquist.forbidden_gains(ph, mag) for ph, mag in loops]
-        return np.concatenate([p[0] for p in parts], axis=1), np.concatenate([p[1] for p in parts], axis=1)
-    try:
-        num_p, den_p = sub.polynomials()
-    except fam.NotRational:
-        return None
-    # crossings inside the grid, and each loop's ends (a loop that starts on the negative real axis)
-    edges = np.concatenate([nyquist.crossing_gains(ph, mag) for ph, mag in loops]
-                           + [-mag[:, [0, -1]] for _, mag in loops], axis=1)
-    edges = np.sort(edges, axis=1)
-    with np.errstate(invalid="ignore"):  # inf - inf between padding entries
-        close = np.diff(edges, axis=1, prepend=-np.inf) < MIN_WIDTH_DB  # a segment this narrow is never used
-    edges = np.sort(np.where(close, np.inf, edges), axis=1)
-    edges = edges[:, : max(int(np.max(np.sum(np.isfinite(edges), axis=1), initial=0)), 1)]
-    return _segments_unstable(problem, block, X, edges, num_p, den_p)
-
-
-def _segments_unstable(problem: Problem, block: Block, X: np.ndarray, edges: np.ndarray, num_p: np.ndarray,
-                       den_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Forbidden (unstable) gain segments (dB) between sorted ``edges`` (n, m), inf-padded, by one pole test
-    of every nominal loop per segment (batched companion eigenvalues)."""
-    finite = np.isfinite(edges)
-    lo_seg = np.concatenate([np.full((edges.shape[0], 1), -np.inf), edges], axis=1)
-    hi_seg = np.concatenate([edges, np.full((edges.shape[0], 1), np.inf)], axis=1)
-    first = np.where(finite[:, :1], edges[:, :1], 0.0)
-    last = np.max(np.where(finite, edges, -np.inf), axis=1, initial=-np.inf)[:, None]
-    test = np.where(np.isinf(lo_seg), first - 6.0, np.where(np.isinf(hi_seg), np.maximum(last, lo_seg) + 6.0,
-                                                            0.5 * (lo_seg + hi_seg)))
-    test = np.where(np.isinf(lo_seg) | np.isfinite(hi_seg) | np.isfinite(lo_seg), test, np.nan)
-    asc = lambda a: np.asarray(a, float)[..., ::-1]
-    h = fam.sensor_tf(problem)
-    nph = pmul(asc(num_p), h.num[None, :])  # (rows, .) ascending
-    dph = pmul(asc(den_p), h.den[None, :])
-    tfs = [block.to_tf(x) for x in X]
-    width_n = max(t.num.size for t in tfs)
-    width_d = max(t.den.size for t in tfs)
-    ng = np.stack([np.pad(asc(t.num), (0, width_n - t.num.size)) for t in tfs])
-    dg = np.stack([np.pad(asc(t.den), (0, width_d - t.den.size)) for t in tfs])
-    maxre = np.empty(test.shape)
-    for s in range(0, X.shape[0], SEGMENT_CHUNK):  # blocks of shapes bound the memory of the batched roots
-        sl = slice(s, s + SEGMENT_CHUNK)
-        A = pmul(dg[sl, None, None, :], dph[None, :, None, :])  # (shapes, rows, 1, .)
-        B = pmul(ng[sl, None, None, :], nph[None, :, None, :])
-        c = 10.0 ** (np.nan_to_num(test[sl], nan=0.0) / 20.0)[:, None, :, None]
-        char = padd(np.broadcast_to(A, (A.shape[0], A.shape[1], test.shape[1], A.shape[3])), c * B)
-        roots = scaled_roots(to_descending(char.reshape(-1, char.shape[-1])))
-        maxre[sl] = np.nanmax(roots.real, axis=1).reshape(char.shape[:3]).max(axis=1)
-    bad = ~(maxre <= -problem.grid.min_decay) & ~np.isnan(test) & (hi_seg > lo_seg)
-    return np.where(bad, lo_seg, np.nan), np.where(bad, hi_seg, np.nan)
 
 
 def _prefilter_guess(layout: Layout, w: np.ndarray) -> np.ndarray:
