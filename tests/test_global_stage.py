@@ -155,3 +155,27 @@ def test_open_loop_unstable_family_with_a_static_gain(write_problem, tmp_path):
     for k in np.linspace(1, 10, 7):
         for a in np.linspace(0.1, 1, 7):
             assert np.roots([1, k * C, k * C * a - 2.5]).real.max() < 0
+
+
+def test_a_pole_at_the_box_edge_is_removed_and_the_design_re_solved():
+    """mass_spring's structure (integrator, 2 zeros, 2 poles, box up to 1000 rad/s) at a design whose second
+    pole sits at 1000 rad/s: the reduced structure has one real pole, its design is certified, and k_hf is
+    that of relative degree 0 (two zeros, one pole, one integrator)."""
+    from qftopt.synth import degenerate, exchange
+    from qftopt.synth.screen import Screen
+    from qftopt.synth.solve import screen_frequencies
+
+    prob = pb.load(ROOT / "problems" / "mass_spring.toml")
+    layout = Layout.of(prob.controller, prob.prefilter)
+    family = fam.build(prob, prob.grid.check_parameter_points)
+    screen = Screen(prob, family, screen_frequencies(prob))
+    x = np.log([0.96, 0.64, 0.64, 7.5, 1000.0])
+    assert degenerate.has_top_edge(layout, x)
+    start = exchange.StartResult(0, "certified", x, 0.0)
+    got = degenerate.resolve(prob, layout, screen, family, start)
+    assert got is not None and got.report.ok
+    assert got.removed == ["G.pole[1]"]
+    assert (got.problem.controller.real_poles, got.problem.controller.real_zeros) == (1, 2)
+    g = got.design.controller
+    assert (g.zeros.size, g.poles.size, int(np.sum(g.poles == 0))) == (2, 2, 1)
+    assert np.all(np.abs(g.poles) < 1000 * (1 - 1e-3))  # no pole left at the edge
