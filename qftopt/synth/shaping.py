@@ -40,7 +40,7 @@ from .frequencies import stage_frequencies
 from .prefilter import PrefilterFitter, gain_ceiling
 from .screen import Screen
 from .shapes import draw_shapes, perturb
-from .stablegains import unstable_gains
+from .stablegains import MIN_WIDTH_DB, unstable_gains
 from .structure import Block, Layout
 from .windows import WindowBounds, window_bounds
 
@@ -54,7 +54,6 @@ SEED_SCAN = 200  # shapes of the coarse ranking scanned for realisable seeds
 ELITE_SCAN = 48  # best shapes checked for a realisable prefilter when the elite is chosen
 QUICK_PLACEMENTS = 4  # pole placements of that quick prefilter check
 GAIN_MARGIN_DB = 0.5  # into an allowed gain interval, at most half its width
-MIN_WIDTH_DB = 0.2  # narrower allowed intervals are ignored
 INTERVALS = 3  # candidates per shape: the lowest allowed intervals
 NEAR, FAR = 0.7, 2.0  # by turns, a start differs by NEAR or by FAR from every start taken (Euclidean, in the
 # controller's log coordinates): the best-ranked shapes, then other basins
@@ -205,6 +204,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
 
     ranked_coarse = _distinct_shapes(coarse.shape[np.argsort(coarse.obj, kind="stable")], X.shape[0])
     top = ranked_coarse[:EXACT]
+    in_top = set(top.tolist())
     # seeds: the best shapes, in the coarse ranking, whose prefilter the structure can realise (the spread
     # bound assumes a prefilter of any shape; a structure with F(inf) <= 1 cannot lift a sagging |T|)
     seeds = []
@@ -213,7 +213,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
         for s in ranked_coarse[: SEED_SCAN]:
             xg = X[s].copy()
             xg[0] = coarse.lg[first[int(s)]]
-            if int(s) not in set(top.tolist()) and quick_ok(xg):
+            if int(s) not in in_top and quick_ok(xg):
                 seeds.append(int(s))
             if len(seeds) >= ELITE:
                 break
@@ -225,7 +225,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
     rng = np.random.default_rng(seed)
     lo_b, hi_b = block.bounds()
     # shape (pool row) -> whether a prefilter of the structure can place its spread; the seeds were checked
-    realisable = {EXACT + k: True for k in range(len(seeds))}
+    realisable = {len(in_top) + k: True for k in range(len(seeds))}
 
     def prefilter_ok(i: int) -> bool:
         if i not in realisable:
@@ -257,8 +257,25 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
     shape_of = np.concatenate([pool_est.shape[ranked], coarse.shape[rest] + pool.shape[0]])
     lg = np.concatenate([pool_est.lg[ranked], coarse.lg[rest]])
     obj = np.concatenate([pool_est.obj[ranked], coarse.obj[rest]])
-    order = np.arange(obj.size)
+    starts, examined, best = _walk(layout, screen, fitter, X, shape_of, lg, obj, n_starts, taken, wd)
     bounds = coarse.bounds
+    result = StageResult(starts, X.shape[0], int(np.unique(coarse.shape).size), examined,
+                         time.perf_counter() - t0, best)
+    if not starts:
+        result.binding = _binding_specs(problem, bounds, L1, phase, coarse.unstable)
+    if progress:
+        progress(f"global stage: {result.shapes} shapes, {result.feasible} of the first {2**SHAPES_LOG2} clear "
+                 f"the bounds at {w.size} frequencies, {examined} examined, {len(starts)} starts "
+                 f"({result.seconds:.2f} s, bounds {seconds:.2f} s)")
+    return result
+
+
+def _walk(layout: Layout, screen: Screen, fitter: PrefilterFitter, X: np.ndarray,
+          shape_of: np.ndarray, lg: np.ndarray, obj: np.ndarray, n_starts: int, taken, wd: np.ndarray):
+    """The starts, in rank order: stable for the nominal plants and then for every screened plant, a prefilter
+    fitted within FIT_MARGIN, distinct from those taken; then fits that miss, then loops with no fit at all.
+    Returns (starts, candidates examined, best estimated objective)."""
+    block = layout.controller
     starts: list[np.ndarray] = []
     chosen = [np.asarray(x[: block.size]) for x in (taken or [])]
     nominal_rows = screen.family.nominal_rows
@@ -266,7 +283,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
     unfitted: list[tuple[np.ndarray, np.ndarray]] = []  # (xg, x): stable, no prefilter fit at all
     examined = fits = 0
     best = np.inf
-    for c in order[:WALK]:
+    for c in range(min(obj.size, WALK)):
         if len(starts) >= n_starts or fits >= MAX_FITS:
             break
         examined += 1
@@ -301,15 +318,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
         if all(np.linalg.norm(xg - y) >= _distinct(len(starts)) for y in chosen):
             chosen.append(xg)
             starts.append(x)
-    result = StageResult(starts, X.shape[0], int(np.unique(coarse.shape).size), examined,
-                         time.perf_counter() - t0, best)
-    if not starts:
-        result.binding = _binding_specs(problem, bounds, L1, phase, coarse.unstable)
-    if progress:
-        progress(f"global stage: {result.shapes} shapes, {result.feasible} of the first {2**SHAPES_LOG2} clear "
-                 f"the bounds at {w.size} frequencies, {examined} examined, {len(starts)} starts "
-                 f"({result.seconds:.2f} s, bounds {seconds:.2f} s)")
-    return result
+    return starts, examined, best
 
 
 @dataclass

@@ -18,7 +18,7 @@ from . import nyquist
 from .frequencies import subset
 from .structure import Block, Layout
 
-MIN_WIDTH_DB = 0.2  # segments narrower than this are merged
+MIN_WIDTH_DB = 0.2  # dB: narrower gain intervals (and segments) are ignored
 SEGMENT_CHUNK = 128  # shapes per block of the segment pole test
 ALL_ROWS = 100  # without the crossing rule, families up to this size have every loop pole-tested per segment
 NYQUIST_POINTS = 600  # log-spaced frequencies over the check range for the crossing count
