@@ -264,7 +264,7 @@ def test_convex_prefilter_places_every_plant_between_the_tracking_bounds(pump):
     from test_verify_paper import T_L, T_U, USES, H, paper_grid
 
     from qftopt import family as fam
-    from qftopt.synth.prefilter import fit_prefilter
+    from qftopt.synth.prefilter import PrefilterFitter
     from qftopt.synth.screen import Screen
     from qftopt.synth.start import reference_point
 
@@ -272,7 +272,7 @@ def test_convex_prefilter_places_every_plant_between_the_tracking_bounds(pump):
     x0 = reference_point(pump, lay)
     x0[lay.names().index("F.zero_pair[0].frequency")] = np.log(30.0)  # a prefilter that misplaces the spread
     screen = Screen(pump, fam.build(pump), np.geomspace(1e-3, 1e4, 200))
-    fit = fit_prefilter(pump, lay, screen, x0)
+    fit = PrefilterFitter(pump, lay, screen).fit(x0)
     assert fit is not None and fit[1] > 0
     x = fit[0]
     w = np.asarray(pump.grid.design)

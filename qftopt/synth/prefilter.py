@@ -40,13 +40,6 @@ CEILING_UNBOUNDED = 1e3  # a structure that can lift |F| this far is taken as un
 MIN_MARGIN = -0.5  # a fit that misses the bounds by up to this relative margin still seeds the NLP
 
 
-def fit_prefilter(problem: Problem, layout: Layout, screen: Screen, x: np.ndarray,
-                  placements: int = POLE_PLACEMENTS) -> tuple[np.ndarray, float] | None:
-    """``x`` with the prefilter corners replaced by the LP's best-centred fit, and the fit's relative margin
-    (see :class:`PrefilterFitter`, which keeps the responses and the compiled LPs for many fits)."""
-    return PrefilterFitter(problem, layout, screen).fit(x, placements)
-
-
 class PrefilterFitter:
     """The convex prefilter step for one problem and screen: plant responses at the LP frequencies and the
     compiled LPs are kept, so that a fit costs a few LP solves."""
