@@ -179,3 +179,37 @@ def test_a_pole_at_the_box_edge_is_removed_and_the_design_re_solved():
     g = got.design.controller
     assert (g.zeros.size, g.poles.size, int(np.sum(g.poles == 0))) == (2, 2, 1)
     assert np.all(np.abs(g.poles) < 1000 * (1 - 1e-3))  # no pole left at the edge
+
+
+DELAY = """
+name = "delay"
+[parameters]
+k = { min = 1.0, max = 2.0 }
+T = { min = 0.1, max = 0.2 }
+[[plants]]
+name = "P"
+tf = "k*exp(-T*s)/(s + 1)"
+[grid]
+design = [0.01, 0.1, 1, 2, 5, 10]
+check = { min = 0.001, max = 1000, points = 1000 }
+parameter_points = 3
+[[specs]]
+kind = "stability"
+bound = 1.3
+[controller]
+integrators = 1
+real_zeros = 1
+real_poles = 1
+[prefilter]
+[objective]
+minimize = "hf_gain"
+"""
+
+
+def test_a_delay_plant_is_reported_not_certified_not_crashed(write_problem, tmp_path):
+    """Closed-loop poles of a loop with exp(-T s) are not computed, so no design can be certified: the solve
+    says so in one line and exits 1, without a design file."""
+    out = tmp_path / "delay.json"
+    code, stdout, stderr = run_cli(["solve", str(write_problem(DELAY)), "-o", str(out), "--quiet", "--starts", "1"])
+    assert code == 1 and not out.exists(), stdout + stderr
+    assert stdout.startswith("not converged") and "a delay cannot be certified" in stdout

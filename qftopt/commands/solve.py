@@ -111,6 +111,8 @@ def run(args) -> int:
         print(format_report(sol.report))
         return 0
     print(f"{sol.status}: no certified design for {problem.name}")
+    for note in sol.report.notes if sol.report is not None else []:
+        print(f"  certificate: {note}")
     for b in sol.binding:
         if "reason" in b:
             print(f"  binding: {b['spec']}: {b['reason']}")

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import expr as ex
 from .. import specs as sp
-from ..family import PlantFamily, closed_loop_poles
+from ..family import NotRational, PlantFamily, closed_loop_poles
 from ..lti import TF
 from ..problem import Problem, Spec
 from . import nyquist
@@ -175,6 +175,11 @@ class Screen:
         return float(v[i, j]), int(i), int(j)
 
     def max_real_part(self, controller: TF, rows: np.ndarray | None = None) -> np.ndarray:
-        """Largest closed-loop real part for each row."""
-        poles = closed_loop_poles(self.family, controller, rows)
+        """Largest closed-loop real part for each row; -inf for every row when a plant has a pure delay (its
+        poles are not computed: the screen then leaves stability to the Nyquist condition, and the
+        certificate, which computes poles, reports such a design as not certified)."""
+        try:
+            poles = closed_loop_poles(self.family, controller, rows)
+        except NotRational:
+            return np.full(self.family.size if rows is None else np.size(rows), -np.inf)
         return np.nanmax(poles.real, axis=1)
