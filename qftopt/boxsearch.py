@@ -213,7 +213,7 @@ def search(problem: Problem, responses: Responses, family: PlantFamily, w: np.nd
     """
     t0 = time.perf_counter()
     boxes = [_Box.of(problem, m) for m in range(len(problem.plants))]
-    sobol = _join(problem, [b.family(problem, qmc.Sobol(b.dim, scramble=True, seed=SEED).random_base2(SOBOL_LOG2))
+    sobol = join(problem, [b.family(problem, qmc.Sobol(b.dim, scramble=True, seed=SEED).random_base2(SOBOL_LOG2))
                             for b in boxes if b.dim])
     s_max, s_arg = scan(problem, sobol, responses, w)
     maxima, ends = [], []
@@ -229,8 +229,7 @@ def search(problem: Problem, responses: Responses, family: PlantFamily, w: np.nd
         ends += found
         maxima.append(_distinct(found))
     searches, ends = len(ends), _distinct(ends, frequency=False)
-    plants = _join(problem, [points_family(problem, np.array([p.model for p in ends], dtype=int),
-                                           _columns(problem, ends)), sobol])
+    plants = join(problem, [family_of(problem, ends), sobol])
     return BoxSearch(maxima, plants, searches, time.perf_counter() - t0)
 
 
@@ -269,16 +268,18 @@ def box_worst(problem: Problem, design, family: PlantFamily | None = None, frequ
     return [[p for p in points if p.excess > threshold] for points in found.maxima]
 
 
-def _join(problem: Problem, parts: Sequence[PlantFamily]) -> PlantFamily:
-    """The plants of several families, in order."""
+def join(problem: Problem, parts: Sequence[PlantFamily]) -> PlantFamily:
+    """The plants of several families, in order (its nominal row is the first)."""
     return points_family(problem, np.concatenate([f.model for f in parts] + [np.zeros(0, int)]),
                          {p.name: np.concatenate([f.values[p.name] for f in parts] + [np.zeros(0)])
                           for p in problem.parameters})
 
 
-def _columns(problem: Problem, points: Sequence[BoxPoint]) -> dict[str, np.ndarray]:
-    return {p.name: np.array([q.parameters.get(p.name, p.nominal) for q in points], dtype=float)
-            for p in problem.parameters}
+def family_of(problem: Problem, points: Sequence[BoxPoint]) -> PlantFamily:
+    """The plants of box points as a family (parameters a point's model does not use at nominal)."""
+    values = {p.name: np.array([q.parameters.get(p.name, p.nominal) for q in points], dtype=float)
+              for p in problem.parameters}
+    return points_family(problem, np.array([q.model for q in points], dtype=int), values)
 
 
 def _grid_starts(b: _Box, family: PlantFamily, w: np.ndarray, vmax: np.ndarray, varg: np.ndarray,

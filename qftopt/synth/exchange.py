@@ -100,7 +100,8 @@ def template_extremes(screen: Screen, w: np.ndarray) -> tuple[np.ndarray, np.nda
     return picks.ravel(), np.tile(w, 4)
 
 
-def initial_working_set(problem: Problem, screen: Screen, layout: Layout, x0: np.ndarray) -> WorkingSet:
+def initial_working_set(problem: Problem, screen: Screen, layout: Layout, x0: np.ndarray,
+                        crossing_rule: bool) -> WorkingSet:
     """At every design frequency: the nominal plant of each model, the template corners, and the
     plants with the worst excess at x0 (a few per spec)."""
     fam = screen.family
@@ -122,7 +123,7 @@ def initial_working_set(problem: Problem, screen: Screen, layout: Layout, x0: np
     if problem.objective.minimize == "noise_effort":
         for r in nominal_rows:
             ws.add(ws.noise, [r] * w.size, w)
-    if nyquist_applies(screen, layout):
+    if crossing_rule:
         for r in nominal_rows:
             ws.add(ws.nyquist, [r] * w.size, w)
         ws.add(ws.nyquist, corner_rows, corner_w)
@@ -185,16 +186,17 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
     """The exchange loop from ``x0`` until the screen finds no violation and no unstable loop."""
     t_start = time.perf_counter()
     obj = problem.objective
-    ws = initial_working_set(problem, screen, layout, x0)
+    crossing_rule = nyquist_applies(screen, layout)
+    ws = initial_working_set(problem, screen, layout, x0, crossing_rule)
     rounds: list[Round] = []
     x = np.asarray(x0, dtype=float)
-    sides = not nyquist_applies(screen, layout)  # no crossing rule: keep every crossing on its side of -1
-    if sides and np.all(screen.max_real_part(layout.controller.to_tf(x[: layout.size])) <= -problem.grid.min_decay):
+    start_stable = np.all(screen.max_real_part(layout.controller.to_tf(x[: layout.size])) <= -problem.grid.min_decay)
+    sides = not crossing_rule  # no crossing rule: keep every crossing on its side of -1
+    if sides and start_stable:
         add_crossing_sides(screen, layout, x[: layout.size], ws, _working_rows(ws, screen))
     nres = None
     failures = 0
-    x_stable = x if np.all(screen.max_real_part(layout.controller.to_tf(x[: layout.size]))
-                           <= -problem.grid.min_decay) else None
+    x_stable = x if start_stable else None
     trust = None
     for index in range(MAX_ROUNDS):
         warm = (nres.lam_g, nres.lam_x) if nres is not None and nres.success and trust is None else None
@@ -278,7 +280,7 @@ def _add_violators(problem, screen, layout, x, ws, excess, unstable) -> int:
 def _add_box_violators(problem, screen, layout, x, ws, excess) -> int:
     """The exchange over the continuous parameter box: the local maxima of each spec's excess between
     grid points (:func:`qftopt.boxsearch.box_worst`) that violate it join the screen and the working set."""
-    from ..boxsearch import box_worst
+    from ..boxsearch import box_worst, family_of
 
     G = lambda w: layout.controller.evaluate(x, 1j * np.asarray(w))
     F = lambda w: layout.prefilter.evaluate(x, 1j * np.asarray(w))
@@ -287,8 +289,7 @@ def _add_box_violators(problem, screen, layout, x, ws, excess) -> int:
     points = [(k, p) for k, pts in enumerate(found) for p in pts[:ADD_PER_SPEC]]
     if not points:
         return 0
-    values = {q.name: np.array([p.parameters.get(q.name, q.nominal) for _, p in points]) for q in problem.parameters}
-    rows = screen.add_plants(np.array([p.model for _, p in points]), values)
+    rows = screen.add_plants(family_of(problem, [p for _, p in points]))
     return sum(ws.add(k, [r], [p.frequency]) for (k, p), r in zip(points, rows))
 
 

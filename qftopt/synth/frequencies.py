@@ -46,6 +46,11 @@ def fill_gaps(design: np.ndarray) -> np.ndarray:
     return np.concatenate(out)
 
 
+def spec_edges(problem: Problem, lo: float, hi: float) -> list[float]:
+    """Every spec's band limits strictly between ``lo`` and ``hi`` (rad/s): a spec often peaks at its edge."""
+    return [f for s in problem.specs for f in (s.min_frequency, s.max_frequency) if lo < f < hi]
+
+
 def subset(family: PlantFamily, rows: np.ndarray) -> PlantFamily:
     """The plants ``rows`` of ``family`` as a family of their own (its nominal row is the first)."""
     return PlantFamily(family.problem, family.model[rows], {k: v[rows] for k, v in family.values.items()}, 0)
@@ -65,8 +70,7 @@ def stage_frequencies(problem: Problem, family: PlantFamily, integrators: int) -
     if not nyquist.applies(subset(family, family.nominal_rows), integrators, float(wc[0])):
         extra = decades
     # a spec's band edge (a disturbance spec up to 0.1 rad/s) is where it often binds
-    edges = [f for s in problem.specs for f in (s.min_frequency, s.max_frequency) if wc[0] < f < wc[-1]]
-    return off_poles(family, np.union1d(np.union1d(design, extra), edges))
+    return off_poles(family, np.union1d(np.union1d(design, extra), spec_edges(problem, wc[0], wc[-1])))
 
 
 def off_poles(family: PlantFamily, w: np.ndarray) -> np.ndarray:

@@ -9,14 +9,18 @@ exchange loop's guide, not its proof: the final design is certified by
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .. import expr as ex
 from .. import specs as sp
+from ..boxsearch import join
 from ..family import NotRational, PlantFamily, closed_loop_poles
 from ..lti import TF
 from ..problem import Problem, Spec
 from . import nyquist
+from .frequencies import subset
 from .nlp import DATA_ROWS
 from .structure import Layout
 
@@ -98,18 +102,13 @@ class Screen:
         self.H = problem.sensor_response(self.w)
         self.phase_ph = np.unwrap(np.angle(self.P * self.H), axis=1)  # continuous along frequency
 
-    def add_plants(self, model: np.ndarray, values: dict[str, np.ndarray]) -> np.ndarray:
-        """Append plants (points of the parameter box between grid points) to the screened family.
+    def add_plants(self, new: PlantFamily) -> np.ndarray:
+        """Append plants (points of the parameter box between grid points) to the screened family; their rows.
 
-        ``model`` (n,) indexes ``problem.plants``; ``values`` maps every parameter name to (n,) values.
-        Returns their rows. Later screens and working sets treat them like grid plants.
+        Later screens and working sets treat them like grid plants.
         """
-        f = self.family
-        new = PlantFamily(self.problem, np.asarray(model, dtype=int), {k: np.asarray(v, float) for k, v in values.items()},
-                          0)
-        rows = np.arange(f.size, f.size + new.size)
-        self.family = PlantFamily(self.problem, np.concatenate([f.model, new.model]),
-                                  {k: np.concatenate([f.values[k], new.values[k]]) for k in f.values}, f.nominal)
+        rows = np.arange(self.family.size, self.family.size + new.size)
+        self.family = dataclasses.replace(join(self.problem, [self.family, new]), nominal=self.family.nominal)
         P = new.response(self.w)
         self.P = np.vstack([self.P, P])
         if self.Pd is not None:
@@ -119,8 +118,7 @@ class Screen:
 
     def truncate(self, size: int) -> None:
         """Drop the plants added after the first ``size`` rows (so that every start sees the same screen)."""
-        f = self.family
-        self.family = PlantFamily(self.problem, f.model[:size], {k: v[:size] for k, v in f.values.items()}, f.nominal)
+        self.family = dataclasses.replace(subset(self.family, np.arange(size)), nominal=self.family.nominal)
         self.P, self.phase_ph = self.P[:size], self.phase_ph[:size]
         if self.Pd is not None:
             self.Pd = self.Pd[:size]

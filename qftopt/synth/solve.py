@@ -23,6 +23,7 @@ from ..errors import ProblemError
 from ..problem import Problem
 from ..verify import Report, certify
 from . import degenerate, exchange
+from .frequencies import spec_edges
 from .screen import Screen
 from .start import initial_points, reference_point
 from .structure import Layout
@@ -151,8 +152,7 @@ def _resolve_degenerate(problem: Problem, layout: Layout, screen: Screen, sol: S
 def screen_frequencies(problem: Problem) -> np.ndarray:
     """The check grid plus every spec's frequency limits (a spec often peaks at its edge)."""
     w = np.asarray(problem.grid.check)
-    edges = [f for s in problem.specs for f in (s.min_frequency, s.max_frequency) if w[0] < f < w[-1]]
-    return np.union1d(w, edges)
+    return np.union1d(w, spec_edges(problem, w[0], w[-1]))
 
 
 def _design(problem: Problem, layout: Layout, r: exchange.StartResult) -> Design:
