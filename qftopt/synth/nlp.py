@@ -19,11 +19,14 @@ magnitudes keep constraints of very different sizes at a common scale.
 
 The constraint of one pair is a CasADi Function of (x, data); ``Function.map``
 applies it to every pair at once, so the graph size does not grow with the
-working set and there is no Python loop over plants.
+working set and there is no Python loop over plants. The pair function depends
+on the structure only, so its compiled code (:mod:`.compiled`) serves every
+round, start and later solve.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -32,7 +35,7 @@ import numpy as np
 
 from ..problem.cplx import Pair, abs2
 from ..qft.specs import Loop, closed_loop
-from . import nyquist
+from . import compiled, nyquist
 from .structure import Layout
 
 
@@ -50,6 +53,11 @@ class Row:
 
 DATA_ROWS = 12
 TINY = 1e-300  # keeps log|f|^2 finite where |f| underflows
+# a block of at least this many pairs has its pair function compiled if it is not cached yet. A compilation costs
+# 0.3-0.9 s once per structure and kind (then every round, start and solve loads it); the compiled Jacobian saves
+# about 7 us per pair and evaluation (the pump's first round: 31 -> 6.3 ms per Jacobian of 3573 constraints, 30-40
+# evaluations a round), so a block of this size repays it within a few rounds; smaller blocks cost little anyway
+COMPILE_MIN_PAIRS = 100
 WARM_START = {
     "ipopt.warm_start_init_point": "yes",
     "ipopt.mu_init": 1e-4,
@@ -68,6 +76,10 @@ IPOPT_OPTIONS = {
     "ipopt.mu_strategy": "adaptive",
     "ipopt.constr_viol_tol": 1e-7,
     "ipopt.hessian_approximation": "limited-memory",
+    # AMD ordering of the KKT system (a few variables against thousands of constraints): the automatic choice
+    # (which behaves like QAMD here) spent 2.6x the CPU time in MUMPS for the same iterates (the pump's round:
+    # linear algebra 1.16 -> 0.44 s, the whole IPOPT call 1.62 -> 0.89 s; the same x to 1e-12)
+    "ipopt.mumps_pivot_order": 0,
 }
 
 
@@ -98,6 +110,14 @@ class NLPResult:
     lam_x: np.ndarray
 
 
+def mapped(layout: Layout, blocks: list[SpecBlock]) -> list[ca.Function]:
+    """Each block's pair function mapped over its pairs: compiled when it is cached or the block is large."""
+    fns = compiled.functions([_pair_function(layout, b.kind, b.noise_objective) for b in blocks],
+                             [b.n >= COMPILE_MIN_PAIRS for b in blocks])
+    return [f.map(b.n, "serial") for f, b in zip(fns, blocks)]
+
+
+@functools.lru_cache(maxsize=64)
 def _pair_function(layout: Layout, kind: str, epigraph: bool) -> ca.Function:
     n = layout.size + int(epigraph)
     x = ca.SX.sym("x", n)
@@ -190,12 +210,12 @@ def solve(layout: Layout, blocks: list[SpecBlock], x0: np.ndarray, minimize: str
 def _constraints(layout: Layout, blocks: list[SpecBlock], x, margin: float):
     """All working-pair constraints as one vector, and their upper bounds per block."""
     g, ub = [], []
+    fns = iter(mapped(layout, [b for b in blocks if b.n]))  # in block order
     for b in blocks:
         if b.n == 0:
             ub.append(np.zeros(0))
             continue
-        f = _pair_function(layout, b.kind, b.noise_objective).map(b.n, "serial")
-        gk = f(x if b.noise_objective else x[: layout.size], ca.DM(b.data))  # the epigraph variable is last
+        gk = next(fns)(x if b.noise_objective else x[: layout.size], ca.DM(b.data))  # the epigraph variable is last
         g.append(ca.vec(gk))
         ub.append(np.zeros(gk.numel()) if b.noise_objective else -_margins(b, margin))
     for block in (layout.controller, layout.prefilter):  # linear bounds on lim s^r G(s)
