@@ -26,6 +26,16 @@ from .nlp import DATA_ROWS, Row
 from .structure import Layout
 
 CHUNK = dense.CHUNK
+FOCUS_ROWS = 32  # rows per spec that a focused screen keeps from the last full screen
+FOCUS_DECADES = 0.1  # the frequencies either side of each kept row's worst one that a focused screen keeps
+
+
+@dataclasses.dataclass(frozen=True)
+class Region:
+    """A part of the screen: rows of the family and indices into the screen's frequencies, both sorted."""
+
+    rows: np.ndarray
+    columns: np.ndarray
 
 
 class RowWorst:
@@ -98,10 +108,17 @@ class Screen:
 
     def _phase(self, P: np.ndarray) -> np.ndarray:
         """The unwrapped phase of P H along frequency, in blocks of rows (the temporaries of unwrap on the whole
-        family would take several times the store's memory)."""
+        family would take several times the store's memory): :func:`numpy.unwrap`'s rule, each step between
+        neighbouring frequencies brought within pi, with a third of its temporaries (half its time)."""
         out = np.empty(P.shape)
         for start in range(0, P.shape[0], CHUNK):
-            out[start : start + CHUNK] = np.unwrap(np.angle(P[start : start + CHUNK] * self.H), axis=1)
+            ph = np.angle(P[start : start + CHUNK] * self.H)
+            step = np.diff(ph, axis=1)
+            step -= (2 * np.pi) * np.rint(step / (2 * np.pi))
+            block = out[start : start + CHUNK]
+            block[:, 0] = ph[:, 0]
+            np.cumsum(step, axis=1, out=block[:, 1:])
+            block[:, 1:] += ph[:, :1]
         return out
 
     P = property(lambda self: self.store.P)
@@ -137,36 +154,82 @@ class Screen:
         H = self.problem.sensor_response(w)
         return self.phase_ph[rows, j] + np.angle(P * H / (self.P[rows, j] * self.H[j]))
 
-    def nyquist_excess(self, layout: Layout, x: np.ndarray) -> RowWorst:
-        """The Nyquist condition of :mod:`.nyquist` on every row and grid frequency.
+    def nyquist_excess(self, layout: Layout, x: np.ndarray, region: Region | None = None) -> RowWorst:
+        """The Nyquist condition of :mod:`.nyquist` on every row and grid frequency (or on ``region`` only: the
+        rows outside it get -inf).
 
         Only points with log|L|^2 above the lowest limit can fail; the others get -inf.
         """
-        GH = layout.controller.evaluate(x, 1j * self.w) * self.H
-        g_phase = layout.controller.phase(x, self.w) + np.pi  # per frequency, not per point
-        mx, arg = np.empty(self.family.size), np.empty(self.family.size, dtype=int)
-        for start in range(0, self.family.size, CHUNK):  # blocks of rows stay in cache
+        rows, cols = self._region(region)
+        w = self.w[cols]
+        GH = layout.controller.evaluate(x, 1j * w) * self.H[cols]
+        g_phase = layout.controller.phase(x, w) + np.pi  # per frequency, not per point
+        mx, arg = np.empty(rows.size), np.empty(rows.size, dtype=int)
+        for start in range(0, rows.size, CHUNK):  # blocks of rows stay in cache
             sl = slice(start, start + CHUNK)
+            sel = rows[sl] if region is not None else sl
+            P, ph = (self.P[sel], self.phase_ph[sel]) if region is None else (self.P[sel][:, cols],
+                                                                              self.phase_ph[sel][:, cols])
             with np.errstate(all="ignore"):
-                L = self.P[sl] * GH
+                L = P * GH
                 log_l2 = np.log(L.real**2 + L.imag**2 + 1e-300)
             out = np.full(log_l2.shape, -np.inf)
-            i, j = np.nonzero(log_l2 > -nyquist.G0)
-            out[i, j] = nyquist.excess(log_l2[i, j], self.phase_ph[sl][i, j] + g_phase[j])
+            near = log_l2 > -nyquist.G0
+            out[near] = nyquist.excess(log_l2[near], (ph + g_phase)[near])
             mx[sl], arg[sl] = out.max(axis=1), np.argmax(out, axis=1)
-        return RowWorst(mx, arg)
+        return self._worst(region, [mx], [arg])[0]
 
     def loop(self, layout: Layout, x: np.ndarray, rows=slice(None)) -> sp.Loop:
         s = 1j * self.w
         return sp.Loop(P=self.P[rows], G=layout.controller.evaluate(x, s), F=layout.prefilter.evaluate(x, s),
                        H=self.H, Pd=None if self.Pd is None else self.Pd[rows])
 
-    def excess(self, layout: Layout, x: np.ndarray, rows: np.ndarray | None = None) -> list[RowWorst]:
-        """Per spec, the worst violation (:func:`qftopt.qft.specs.violation`) of each row and where it is."""
-        s = 1j * self.w
-        mx, arg = dense.spec_rows(self.problem, self.family, self.w, layout.controller.evaluate(x, s),
-                                  layout.prefilter.evaluate(x, s), store=self.store, rows=rows)
-        return [RowWorst(m, a) for m, a in zip(mx, arg)]
+    def excess(self, layout: Layout, x: np.ndarray, region: Region | None = None) -> list[RowWorst]:
+        """Per spec, the worst violation (:func:`qftopt.qft.specs.violation`) of each row and where it is; with a
+        ``region`` (:meth:`focus`) only over its rows and frequencies, the other rows getting -inf."""
+        rows, cols = self._region(region)
+        w = self.w[cols]
+        s = 1j * w
+        store = self.store if region is None else self.store.columns(w)
+        mx, arg = dense.spec_rows(self.problem, self.family, w, layout.controller.evaluate(x, s),
+                                  layout.prefilter.evaluate(x, s), store=store, rows=None if region is None else rows)
+        return self._worst(region, mx, arg)
+
+    def focus(self, worst: list[RowWorst], rows: int = FOCUS_ROWS, decades: float = FOCUS_DECADES) -> Region:
+        """Where a screen of a design near the last one should look: for each of ``worst`` (a full screen's
+        :meth:`excess` and :meth:`nyquist_excess`), its ``rows`` rows of largest excess, violating or closest
+        to it, and the nominal plants; at the grid frequencies within ``decades`` of each kept row's worst one,
+        and every spec's band edges. A screen of the region is a guide: only a full one shows that a design
+        passes (the worst point can move anywhere in a round)."""
+        keep = [self.family.nominal_rows]
+        cols = np.zeros(self.w.size, dtype=bool)
+        lw = np.log10(self.w)
+        for e in worst:
+            top = np.argsort(e.max, kind="stable")[::-1][:rows]
+            top = top[np.isfinite(e.max[top])]
+            keep.append(top)
+            for c in np.unique(lw[e.arg[top]]):
+                cols[np.searchsorted(lw, c - decades) : np.searchsorted(lw, c + decades, side="right")] = True
+        edges = np.searchsorted(self.w, [f for spec in self.problem.specs
+                                         for f in (spec.min_frequency, spec.max_frequency)])
+        cols[np.clip(np.concatenate([edges - 1, edges]), 0, self.w.size - 1)] = True
+        return Region(np.unique(np.concatenate(keep)).astype(int), np.nonzero(cols)[0])
+
+    def _region(self, region: Region | None) -> tuple[np.ndarray, np.ndarray]:
+        if region is None:
+            return np.arange(self.family.size), np.arange(self.w.size)
+        return region.rows, region.columns
+
+    def _worst(self, region: Region | None, mx, arg) -> list[RowWorst]:
+        """RowWorst of every row of the family from a region's rows (-inf elsewhere), frequencies as grid indices."""
+        if region is None:
+            return [RowWorst(m, a) for m, a in zip(mx, arg)]
+        out = []
+        for m, a in zip(mx, arg):
+            full_m, full_a = np.full(self.family.size, -np.inf), np.zeros(self.family.size, dtype=int)
+            full_m[region.rows], full_a[region.rows] = m, region.columns[a]
+            out.append(RowWorst(full_m, full_a))
+        return out
 
     def noise_peak(self, layout: Layout, x: np.ndarray) -> tuple[float, int, int]:
         """max |G H/(1+L)| over the family and grid, with its (row, frequency index)."""

@@ -1,0 +1,75 @@
+"""The exchange loop's dense screen: the unwrapped phase, and screens of a region (the focused screen).
+
+Values are checked against NumPy formulas typed here: numpy.unwrap for the phase, |1/(1 + G P H)| and
+|G P H/(1 + G P H)| against the spec bounds for the magnitude specs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from qftopt.problem import loader as pb
+from qftopt.qft import family as fam
+from qftopt.synth.screen import Region, Screen
+from qftopt.synth.start import reference_point
+from qftopt.synth.structure import Layout
+
+
+@pytest.fixture(scope="module")
+def ex2():
+    problem = pb.load(ROOT / "problems" / "qft_toolbox_ex2.toml")
+    layout = Layout.of(problem.controller, problem.prefilter)
+    screen = Screen(problem, fam.build(problem, problem.grid.check_parameter_points), np.asarray(problem.grid.check))
+    return problem, layout, screen, reference_point(problem, layout)
+
+
+def _brute_force(problem, layout, screen, x, kind: str) -> np.ndarray:
+    """(n_plants, n_freq) relative excess |f|/|bound| - 1 of the stability or sensitivity spec, in plain NumPy."""
+    spec = next(s for s in problem.specs if s.kind == kind)
+    L = layout.controller.evaluate(x, 1j * screen.w)[None, :] * screen.P * screen.H[None, :]
+    f = np.abs(L / (1 + L)) if kind == "stability" else np.abs(1 / (1 + L))
+    return f / float(spec.bound.value) - 1.0
+
+
+def test_phase_is_numpy_unwrap(ex2):
+    _, _, screen, _ = ex2
+    assert np.allclose(screen.phase_ph, np.unwrap(np.angle(screen.P * screen.H), axis=1), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["stability", "sensitivity"])
+def test_full_and_region_screens_match_a_brute_force_evaluation(ex2, kind):
+    problem, layout, screen, x = ex2
+    k = next(i for i, s in enumerate(problem.specs) if s.kind == kind)
+    ref = _brute_force(problem, layout, screen, x, kind)
+    full = screen.excess(layout, x)[k]
+    assert np.allclose(full.max, ref.max(axis=1), rtol=1e-12, atol=1e-12)
+    assert np.array_equal(full.arg, np.argmax(ref, axis=1))
+    rows = np.array([0, 5, 17, 80, 168])
+    cols = np.arange(100, 2500, 7)
+    part = screen.excess(layout, x, Region(rows, cols))[k]
+    sub = ref[rows][:, cols]
+    assert np.allclose(part.max[rows], sub.max(axis=1), rtol=1e-12, atol=1e-12)
+    assert np.array_equal(part.arg[rows], cols[np.argmax(sub, axis=1)])  # indices into the screen's grid
+    others = np.setdiff1d(np.arange(screen.family.size), rows)
+    assert np.all(part.max[others] == -np.inf)
+
+
+def test_focus_keeps_each_specs_worst_plants_and_their_worst_frequencies(ex2):
+    _, layout, screen, x = ex2
+    worst = screen.excess(layout, x) + [screen.nyquist_excess(layout, x)]
+    region = screen.focus(worst, rows=4, decades=0.05)
+    assert np.all(np.diff(region.rows) > 0) and np.all(np.diff(region.columns) > 0)
+    assert set(screen.family.nominal_rows) <= set(region.rows)
+    assert region.columns.size < screen.w.size / 2
+    for e in worst:
+        top = np.argsort(e.max)[::-1][:4]
+        assert set(top[np.isfinite(e.max[top])]) <= set(region.rows)
+        for j in e.arg[top[np.isfinite(e.max[top])]]:
+            near = np.abs(np.log10(screen.w / screen.w[j])) <= 0.05
+            assert set(np.nonzero(near)[0]) <= set(region.columns)
+    # a region screen of the same design finds the same worst values as the full screen
+    again = screen.excess(layout, x, region) + [screen.nyquist_excess(layout, x, region)]
+    for e, f in zip(worst, again):
+        assert f.worst == pytest.approx(e.worst, abs=1e-12)
