@@ -71,6 +71,10 @@ class PrefilterFitter:
         self.dc2 = float(np.exp(2 * layout.prefilter.log_gain(np.zeros(layout.size))))
         self._lps: dict = {}
 
+    def __getstate__(self) -> dict:
+        """For a worker process: the LPs (HiGHS objects) are built again there, on first use."""
+        return {**self.__dict__, "_lps": {}} if self.active else dict(self.__dict__)
+
     def _lp(self, has_lo: np.ndarray, has_hi: np.ndarray, side: str) -> _Centre:
         key = (has_lo.tobytes(), has_hi.tobytes(), side)
         if key not in self._lps:

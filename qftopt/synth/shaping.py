@@ -11,7 +11,8 @@ log-gain intervals; their union over the design frequencies is one sort and swee
 the nominal loop clears every bound. No search over g is needed.
 
 Shapes come from :mod:`.shapes` (Sobol draws, perturbations), the Nyquist test's unstable gains from
-:mod:`.stablegains`.
+:mod:`.stablegains`, the starts from the ranked candidates by :mod:`.walk`; the work is shared by ``--jobs``
+processes (:mod:`.stagework`).
 
 Each shape gives a candidate at the lowest point of each of its first allowed gain
 intervals (plus a small margin). Candidates are ranked by the objective, which is
@@ -41,8 +42,10 @@ from .prefilter import PrefilterFitter, gain_ceiling
 from .screen import Screen
 from .shapes import draw_shapes, perturb
 from .stablegains import MIN_WIDTH_DB, unstable_gains
-from .structure import Block, Layout
-from .windows import WindowBounds, window_bounds
+from .stagework import StageWork, first_passing
+from .structure import Layout
+from .walk import FIT_MARGIN, QUICK_PLACEMENTS, prefilter_guess, walk
+from .windows import WindowBounds, stage_data, window_bounds
 
 SHAPES_LOG2 = 12  # 4096 shapes
 COARSE_ROWS = 32  # phase rows per frequency of the first pass over every shape
@@ -52,14 +55,8 @@ ELITE, PER_ELITE = 16, 24  # elite shapes per round, and perturbations of each
 UNREALISABLE = 1e6  # rank penalty of a shape without a realisable prefilter
 SEED_SCAN = 400  # shapes of the coarse ranking scanned for realisable seeds
 ELITE_SCAN = 48  # best shapes checked for a realisable prefilter when the elite is chosen
-QUICK_PLACEMENTS = 4  # pole placements of that quick prefilter check
 GAIN_MARGIN_DB = 0.5  # into an allowed gain interval, at most half its width
 INTERVALS = 3  # candidates per shape: the lowest allowed intervals
-NEAR, FAR = 0.7, 2.0  # by turns, a start differs by NEAR or by FAR from every start taken (Euclidean, in the
-# controller's log coordinates): the best-ranked shapes, then other basins
-WALK = 3000  # at most this many candidates are examined for stability
-FIT_MARGIN = -0.05  # a prefilter fit within 5 % of the bounds (0.2 dB) is close enough for the NLP
-MAX_FITS = 100  # and at most this many get a quick prefilter fit (about 13 ms each)
 
 
 @dataclass
@@ -172,37 +169,43 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
         jobs: int = 1) -> StageResult:
     """``n_starts`` stable, distinct start vectors (full NLP layout), best estimated objective first.
 
-    ``taken`` are starts already chosen (the reference design): new starts must differ from them.
+    ``taken`` are starts already chosen (the reference design): new starts must differ from them. ``jobs``
+    processes share the window bounds, the quick prefilter checks and the unstable-gain tests (one pool,
+    :mod:`.stagework`); the result does not depend on them.
     """
     t0 = time.perf_counter()
     if n_starts <= 0:
         return StageResult([], 0, 0, 0, 0.0, np.inf)
     design_family = fam.build(problem, problem.grid.parameter_points)
     w = stage_frequencies(problem, design_family, layout.controller.structure.integrators)
-    P = design_family.response(w)
-    P0H = P[design_family.nominal] * problem.sensor_response(w)
-    block = layout.controller
     wd = np.asarray(problem.grid.design, dtype=float)
+    data = {**stage_data(problem, design_family, w, gain_ceiling(layout, w)), "layout": layout,
+            "fitter": PrefilterFitter(problem, layout, screen), "guess": prefilter_guess(layout, wd)}
+    with StageWork(data, jobs) as work:
+        return _run(problem, layout, screen, n_starts, seed, x_ref, taken, progress, work, t0)
+
+
+def _run(problem, layout, screen, n_starts, seed, x_ref, taken, progress, work: StageWork, t0) -> StageResult:
+    d = work.data
+    design_family, w, P, fitter, wd = d["family"], d["w"], d["P_all"], d["fitter"], np.asarray(problem.grid.design)
+    P0H = P[design_family.nominal] * d["H_all"]
+    block = layout.controller
     X = draw_shapes(block, (wd[0], wd[-1]), SHAPES_LOG2, seed)
     loops = lambda Y: (block.evaluate(Y.T[:, :, None], 1j * w) * P0H[None, :],
                        np.degrees(block.phase(Y.T[:, :, None], w) + np.angle(P0H)[None, :]))
     L1, phase = loops(X)
     corner_rows = np.stack([np.argmax(np.abs(P), 0), np.argmin(np.abs(P), 0)])
     corners = np.concatenate([P[corner_rows, np.arange(w.size)].T, P[design_family.nominal_rows].T], axis=1)
-    ceiling = gain_ceiling(layout, w)
-    estimate = lambda Y, L, ph, n_rows: _estimate(problem, layout, design_family, Y, L, ph, w, corners, x_ref, n_rows,
-                                                  ceiling, jobs)
+    estimate = lambda Y, L, ph, n_rows: _estimate(problem, layout, Y, L, ph, corners, x_ref, n_rows, work)
     # pass 1: every shape against bounds on COARSE_ROWS rows per frequency
     coarse = estimate(X, L1, phase, COARSE_ROWS)
     seconds = coarse.bounds.seconds
     # pass 2: the EXACT best distinct shapes, each against the bounds at its own phases (a tracking bound's
     # edge can move by dB per degree); then REFINE rounds around the best of them (cross-entropy style)
-    fitter = PrefilterFitter(problem, layout, screen)
+    chunk = 1 if work.jobs <= 1 else 4 * work.jobs  # quick checks ahead of the scans, in parallel
 
-    def quick_ok(xg: np.ndarray) -> bool:
-        fit = fitter.fit(np.concatenate([xg, _prefilter_guess(layout, wd)]), placements=QUICK_PLACEMENTS,
-                         need=FIT_MARGIN)
-        return fit is not None and fit[1] >= FIT_MARGIN
+    def quick_ok(xgs: list[np.ndarray]) -> list[bool]:
+        return work.map(_quick_task, xgs) if fitter.active else [True] * len(xgs)
 
     ranked_coarse = _distinct_shapes(coarse.shape[np.argsort(coarse.obj, kind="stable")], X.shape[0])
     top = ranked_coarse[:EXACT]
@@ -212,13 +215,15 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
     seeds = []
     if fitter.active:
         first = {int(s): i for i, s in reversed(list(enumerate(coarse.shape)))}
-        for s in ranked_coarse[: SEED_SCAN]:
+
+        def coarse_gain(s: int) -> np.ndarray:
             xg = X[s].copy()
-            xg[0] = coarse.lg[first[int(s)]]
-            if int(s) not in in_top and quick_ok(xg):
-                seeds.append(int(s))
-            if len(seeds) >= ELITE:
-                break
+            xg[0] = coarse.lg[first[s]]
+            return xg
+
+        scan = [int(s) for s in ranked_coarse[:SEED_SCAN] if int(s) not in in_top]
+        seeds = first_passing(scan, {}, lambda ss: quick_ok([coarse_gain(s) for s in ss]), ELITE, len(scan), {},
+                              chunk)
     top = np.concatenate([top, np.array(seeds, dtype=int)])
     if top.size == 0:  # no shape clears the bounds: nothing to refine
         return _no_start(problem, X, L1, phase, coarse, w, seconds, t0, progress)
@@ -228,18 +233,24 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
     lo_b, hi_b = block.bounds()
     # shape (pool row) -> whether a prefilter of the structure can place its spread; the seeds were checked
     realisable = {len(in_top) + k: True for k in range(len(seeds))}
+    ahead: dict[int, bool] = {}  # checks made ahead of the scans
 
-    def prefilter_ok(i: int) -> bool:
-        if i not in realisable:
-            c = int(np.argmin(np.where(pool_est.shape == i, pool_est.obj, np.inf)))
-            xg = pool[i].copy()
-            xg[0] = pool_est.lg[c]
-            realisable[i] = not fitter.active or quick_ok(xg)
-        return realisable[i]
+    def pool_gain(i: int) -> np.ndarray:
+        c = int(np.argmin(np.where(pool_est.shape == i, pool_est.obj, np.inf)))
+        xg = pool[i].copy()
+        xg[0] = pool_est.lg[c]
+        return xg
+
+    def realisable_first(ranked: np.ndarray) -> np.ndarray:
+        """The first ELITE shapes of ``ranked`` with a realisable prefilter: shapes already known count at no
+        cost, at most ELITE_SCAN others are checked."""
+        got = first_passing([int(i) for i in ranked], realisable, lambda ii: quick_ok([pool_gain(i) for i in ii]),
+                            ELITE, ELITE_SCAN, ahead, chunk)
+        return np.array(got, dtype=int)
 
     for sigma in REFINE_SIGMAS:
         ranked_shapes = _distinct_shapes(pool_est.shape[np.argsort(pool_est.obj, kind="stable")], pool.shape[0])
-        elite = _realisable_first(ranked_shapes, prefilter_ok, realisable)
+        elite = realisable_first(ranked_shapes)
         if elite.size == 0:
             break  # no realisable prefilter among the best shapes: nothing to refine
         Y = perturb(block, pool[elite], sigma, PER_ELITE, rng, lo_b, hi_b)
@@ -250,8 +261,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
         pool_est = _Estimates(np.concatenate([pool_est.shape, est.shape]), np.concatenate([pool_est.lg, est.lg]),
                               np.concatenate([pool_est.obj, est.obj]), pool_est.bounds, None)
     # shapes whose prefilter the quick check found unrealisable go after every other estimated shape
-    ranked_shapes = _distinct_shapes(pool_est.shape[np.argsort(pool_est.obj, kind="stable")], pool.shape[0])
-    _realisable_first(ranked_shapes, prefilter_ok, realisable)
+    realisable_first(_distinct_shapes(pool_est.shape[np.argsort(pool_est.obj, kind="stable")], pool.shape[0]))
     penalty = np.array([UNREALISABLE if realisable.get(int(i)) is False else 0.0 for i in pool_est.shape])
     ranked = np.argsort(pool_est.obj + penalty, kind="stable")
     rest = np.argsort(coarse.obj, kind="stable")
@@ -259,7 +269,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
     shape_of = np.concatenate([pool_est.shape[ranked], coarse.shape[rest] + pool.shape[0]])
     lg = np.concatenate([pool_est.lg[ranked], coarse.lg[rest]])
     obj = np.concatenate([pool_est.obj[ranked], coarse.obj[rest]])
-    starts, examined, best = _walk(layout, screen, fitter, X, shape_of, lg, obj, n_starts, taken, wd)
+    starts, examined, best = walk(layout, screen, fitter, X, shape_of, lg, obj, n_starts, taken, wd)
     bounds = coarse.bounds
     result = StageResult(starts, X.shape[0], int(np.unique(coarse.shape).size), examined,
                          time.perf_counter() - t0, best)
@@ -268,59 +278,15 @@ def run(problem: Problem, layout: Layout, screen: Screen, n_starts: int, seed: i
     if progress:
         progress(f"global stage: {result.shapes} shapes, {result.feasible} of the first {2**SHAPES_LOG2} clear "
                  f"the bounds at {w.size} frequencies, {examined} examined, {len(starts)} starts "
-                 f"({result.seconds:.2f} s, bounds {seconds:.2f} s)")
+                 f"({result.seconds:.2f} s, bounds {seconds:.2f} s, {work.jobs} processes)")
     return result
 
 
-def _walk(layout: Layout, screen: Screen, fitter: PrefilterFitter, X: np.ndarray,
-          shape_of: np.ndarray, lg: np.ndarray, obj: np.ndarray, n_starts: int, taken, wd: np.ndarray):
-    """The starts, in rank order: stable for the nominal plants and then for every screened plant, a prefilter
-    fitted within FIT_MARGIN, distinct from those taken; then fits that miss, then loops with no fit at all.
-    Returns (starts, candidates examined, best estimated objective)."""
-    block = layout.controller
-    starts: list[np.ndarray] = []
-    chosen = [np.asarray(x[: block.size]) for x in (taken or [])]
-    nominal_rows = screen.family.nominal_rows
-    fallback: list[tuple[float, np.ndarray, np.ndarray]] = []  # (margin, x, xg): prefilter fits that miss
-    unfitted: list[tuple[np.ndarray, np.ndarray]] = []  # (xg, x): stable, no prefilter fit at all
-    examined = fits = 0
-    best = np.inf
-    for c in range(min(obj.size, WALK)):
-        if len(starts) >= n_starts or fits >= MAX_FITS:
-            break
-        examined += 1
-        xg = X[shape_of[c]].copy()
-        xg[0] = lg[c]
-        if chosen and min(np.linalg.norm(xg - y) for y in chosen) < _distinct(len(starts)):
-            continue
-        if not _stable(screen, block, xg, nominal_rows):
-            continue
-        fits += 1
-        guess = np.concatenate([xg, _prefilter_guess(layout, wd)])
-        if not _stable(screen, block, xg):
-            continue
-        quick = fitter.fit(guess, placements=QUICK_PLACEMENTS)
-        if quick is None:
-            unfitted.append((xg, guess))
-            continue
-        fit = fitter.fit(guess) if quick[1] >= FIT_MARGIN else quick
-        x, margin = fit if fit is not None else quick
-        if margin < FIT_MARGIN:
-            fallback.append((margin, x, xg))
-            continue
-        chosen.append(xg)
-        starts.append(x)
-        best = min(best, float(obj[c]))
-    # then fits that miss the bounds, best margin first; then, if nothing else, stable loops whose prefilter
-    # no LP could place (the NLP, which moves G and F together, may still; it names the binding specs if not)
-    later = [(x, xg) for _, x, xg in sorted(fallback, key=lambda f: -f[0])] + [(g, xg) for xg, g in unfitted]
-    for x, xg in later:
-        if len(starts) >= n_starts:
-            break
-        if all(np.linalg.norm(xg - y) >= _distinct(len(starts)) for y in chosen):
-            chosen.append(xg)
-            starts.append(x)
-    return starts, examined, best
+def _quick_task(d: dict, xg: np.ndarray) -> bool:
+    """Whether the structure realises a prefilter for the controller ``xg`` within FIT_MARGIN, by the quick
+    fit (QUICK_PLACEMENTS pole placements): a task of :class:`.stagework.StageWork`."""
+    fit = d["fitter"].fit(np.concatenate([xg, d["guess"]]), placements=QUICK_PLACEMENTS, need=FIT_MARGIN)
+    return fit is not None and fit[1] >= FIT_MARGIN
 
 
 @dataclass
@@ -332,13 +298,14 @@ class _Estimates:
     unstable: tuple[np.ndarray, np.ndarray] | None
 
 
-def _estimate(problem, layout, design_family, X, L1, phase, w, corners, x_ref, n_rows, ceiling,
-              jobs: int = 1) -> _Estimates:
+def _estimate(problem, layout, X, L1, phase, corners, x_ref, n_rows, work: StageWork) -> _Estimates:
     """Candidates (shape, gain, objective estimate) of shapes ``X`` against bounds on ``n_rows`` phase rows."""
-    bounds = window_bounds(problem, design_family, w, phase, n_phase=n_rows, f_ceiling=ceiling, jobs=jobs)
+    d = work.data
+    w = d["w"]
+    bounds = window_bounds(problem, d["family"], w, phase, n_phase=n_rows, f_ceiling=d["f_ceiling"], work=work)
     a_lo, _ = allowed_gains(bounds, L1, phase)
     clear = np.any(~np.isnan(a_lo), axis=1)  # the stability test is for shapes that clear the bounds
-    unstable = unstable_gains(problem, layout, design_family, X[clear])
+    unstable = unstable_gains(problem, layout, d["family"], X[clear], work=work)
     if unstable is not None:
         full = [np.full((X.shape[0], max(u.shape[1], 1)), np.nan) for u in unstable]
         for f, u in zip(full, unstable):
@@ -361,53 +328,7 @@ def _no_start(problem, X, L1, phase, coarse, w, seconds, t0, progress) -> StageR
     return result
 
 
-def _realisable_first(ranked: np.ndarray, check, known: dict) -> np.ndarray:
-    """The first ELITE shapes of ``ranked`` with a realisable prefilter: shapes already known count at no
-    cost, at most ELITE_SCAN others are checked (``check(i)``)."""
-    out, checks = [], 0
-    for i in ranked:
-        i = int(i)
-        if i not in known:
-            if checks >= ELITE_SCAN:
-                continue
-            checks += 1
-        if check(i):
-            out.append(i)
-        if len(out) >= ELITE:
-            break
-    return np.array(out, dtype=int)
-
-
 def _distinct_shapes(ranked: np.ndarray, n: int) -> np.ndarray:
     """The first ``n`` distinct values of ``ranked`` (shape indices in rank order)."""
     _, first = np.unique(ranked, return_index=True)
     return ranked[np.sort(first)][:n]
-
-
-def _distinct(taken: int) -> float:
-    """The distance that the next start must keep from those taken: NEAR and FAR by turns (the best-ranked
-    shapes, then other basins), so that the starts of a smaller --starts are the first of a larger one."""
-    return NEAR if taken % 2 == 0 else FAR
-
-
-def _stable(screen: Screen, block: Block, xg: np.ndarray, rows: np.ndarray | None = None) -> bool:
-    """All closed loops of ``rows`` (default: every screened plant) stable with the controller ``xg``.
-    Loops whose poles cannot be computed (a delay) pass: the exchange loop decides on them."""
-    try:
-        return bool(np.all(screen.max_real_part(block.to_tf(xg), rows) <= -screen.problem.grid.min_decay))
-    except fam.NotRational:
-        return True
-
-
-def _prefilter_guess(layout: Layout, w: np.ndarray) -> np.ndarray:
-    """Prefilter variables before the convex step: every corner at the design band's geometric middle,
-    dampings at the middle of their box."""
-    b = layout.prefilter
-    lo, hi = b.bounds()
-    x = np.clip(np.full(b.size, np.log(np.sqrt(w[0] * w[-1]))), lo, hi)
-    sl = b.slices()
-    for name in ("czeros", "cpoles"):
-        s = sl[name]
-        for j in range(s.start - b.offset + 1, s.stop - b.offset, 2):
-            x[j] = 0.5 * (lo[j] + hi[j])
-    return x

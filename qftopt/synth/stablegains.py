@@ -16,6 +16,7 @@ from ..problem.poly import padd, pmul, scaled_roots, to_descending
 from ..qft import family as fam
 from . import nyquist
 from .frequencies import subset
+from .stagework import StageWork
 from .structure import Block, Layout
 
 MIN_WIDTH_DB = 0.2  # dB: narrower gain intervals (and segments) are ignored
@@ -26,7 +27,8 @@ ALL_ROWS = 100  # without the crossing rule, families up to this size have every
 NYQUIST_POINTS = 600  # log-spaced frequencies over the check range for the crossing count
 
 
-def unstable_gains(problem: Problem, layout: Layout, design_family: fam.PlantFamily, X: np.ndarray):
+def unstable_gains(problem: Problem, layout: Layout, design_family: fam.PlantFamily, X: np.ndarray,
+                   work: StageWork | None = None):
     """Gains (dB) that make the nominal loop of some model unstable, per shape.
 
     Where the crossing rule of :mod:`.nyquist` applies, the crossing count decides. Elsewhere
@@ -34,14 +36,23 @@ def unstable_gains(problem: Problem, layout: Layout, design_family: fam.PlantFam
     cross the imaginary axis are those where L1 is real and negative, 1/|L1| at its -180 degree
     crossings: between two of them stability cannot change, so one pole test per segment decides
     it. None for delay plants (no poles to test); the walk then leaves stability to the NLP's screen.
+    ``work``: the stage's pool (its data hold ``problem``, ``layout`` and ``design_family``), for the blocks.
     """
-    parts = [_unstable(problem, layout, design_family, X[s : s + SHAPE_CHUNK])
-             for s in range(0, max(X.shape[0], 1), SHAPE_CHUNK)]  # blocks of shapes bound the temporaries
+    blocks = [X[s : s + SHAPE_CHUNK] for s in range(0, max(X.shape[0], 1), SHAPE_CHUNK)]  # bound the temporaries
+    if work is None:
+        parts = [_unstable(problem, layout, design_family, b) for b in blocks]
+    else:
+        parts = work.map(unstable_task, blocks)
     if any(p is None for p in parts):
         return None
     width = max(max(p[0].shape[1] for p in parts), 1)
     pad = lambda a: np.pad(a, ((0, 0), (0, width - a.shape[1])), constant_values=np.nan)
     return np.concatenate([pad(p[0]) for p in parts]), np.concatenate([pad(p[1]) for p in parts])
+
+
+def unstable_task(d: dict, X: np.ndarray):
+    """:func:`unstable_gains` of one block of shapes, a task of :class:`.stagework.StageWork`."""
+    return _unstable(d["problem"], d["layout"], d["family"], X)
 
 
 def _unstable(problem: Problem, layout: Layout, design_family: fam.PlantFamily, X: np.ndarray):

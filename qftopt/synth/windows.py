@@ -25,6 +25,7 @@ from ..qft.dense import needs_disturbance
 from ..qft.family import PlantFamily
 from ..qft.spread import union
 from .parallel import pmap
+from .stagework import StageWork
 
 N_PHASE = 64  # rows per frequency
 OUTLINE_ALL = 96  # templates of at most this many plants are used whole
@@ -123,11 +124,25 @@ def _pad(arrays: list[np.ndarray], width: int) -> np.ndarray:
     return out
 
 
-def _bounds_at(d: dict, j: int):
-    """The bounds of every spec at frequency ``w[j]``, and their union (a task of :func:`.parallel.pmap`)."""
+def stage_data(problem: Problem, family: PlantFamily, w: np.ndarray, f_ceiling: float | None = None) -> dict:
+    """What the bounds at the frequencies ``w`` need besides the phase rows: the plant and sensor responses there,
+    and each frequency's template outline (:func:`outline`); the data of a :class:`.stagework.StageWork`."""
+    w = np.asarray(w, dtype=float)
+    with np.errstate(all="ignore"):
+        P_all = family.response(w)
+        Pd_all = family.response(w, "disturbance") if needs_disturbance(problem) else None
+    return {"problem": problem, "family": family, "w": w, "P_all": P_all, "Pd_all": Pd_all,
+            "H_all": problem.sensor_response(w), "f_ceiling": f_ceiling,
+            "keep": [outline(P_all[:, j], family.nominal) for j in range(w.size)]}
+
+
+def bounds_task(d: dict, item: tuple[int, np.ndarray]):
+    """The bounds of every spec at frequency ``w[j]`` on the phase rows ``phases`` (degrees), and their union: a
+    task of :class:`.stagework.StageWork` (or of :func:`.parallel.pmap` through :func:`_bounds_at`)."""
+    j, phases = item
     problem, family, P_all, Pd_all = d["problem"], d["family"], d["P_all"], d["Pd_all"]
-    wj, phases = d["w"][j], d["row_phase"][j]
-    keep = outline(P_all[:, j], family.nominal)
+    wj = d["w"][j]
+    keep = d["keep"][j]
     P = P_all[keep, j]
     ratio = np.exp(1j * np.radians(phases))[:, None] * (P / P_all[family.nominal, j])[None, :]
     Pd = None if Pd_all is None else Pd_all[keep, j]
@@ -139,8 +154,13 @@ def _bounds_at(d: dict, j: int):
     return parts, lo, hi
 
 
+def _bounds_at(d: dict, j: int):
+    return bounds_task(d, (j, d["row_phase"][j]))
+
+
 def window_bounds(problem: Problem, family: PlantFamily, w: np.ndarray, phase_deg: np.ndarray,
-                  n_phase: int = N_PHASE, f_ceiling: float | None = None, jobs: int = 1) -> WindowBounds:
+                  n_phase: int = N_PHASE, f_ceiling: float | None = None, jobs: int = 1,
+                  work: StageWork | None = None) -> WindowBounds:
     """Bounds of every spec over ``family`` at the frequencies ``w`` on windows covering ``phase_deg``.
 
     Parameters
@@ -150,24 +170,22 @@ def window_bounds(problem: Problem, family: PlantFamily, w: np.ndarray, phase_de
         spec also asks |T0_i| >= |T_L| / f_ceiling for every plant, T0 = G P/(1 + G P H) (the spread
         bound alone assumes a prefilter of any shape).
     jobs : processes for the frequencies (:func:`.parallel.pmap`).
+    work : the stage's pool, whose data (:func:`stage_data`) hold ``family``'s responses at ``w`` and
+        ``f_ceiling``; then ``jobs`` is the pool's.
     """
     t0 = time.perf_counter()
     w = np.asarray(w, dtype=float)
-    with np.errstate(all="ignore"):
-        P_all = family.response(w)
-        need_pd = needs_disturbance(problem)
-        Pd_all = family.response(w, "disturbance") if need_pd else None
-    H_all = problem.sensor_response(w)
     if phase_deg.shape[0] <= n_phase:  # a row at every candidate's own phase: exact for each of them
         row_phase = np.sort(phase_deg.T, axis=1)
     else:
         even = np.linspace(phase_deg.min(axis=0), phase_deg.max(axis=0), n_phase // 2, axis=1)
         quantiles = np.quantile(phase_deg, np.linspace(0.0, 1.0, n_phase - n_phase // 2), axis=0).T
         row_phase = np.sort(np.concatenate([even, quantiles], axis=1), axis=1)
-
-    data = {"problem": problem, "family": family, "w": w, "P_all": P_all, "Pd_all": Pd_all, "H_all": H_all,
-            "row_phase": row_phase, "f_ceiling": f_ceiling}
-    results = pmap(_bounds_at, data, w.size, jobs)
+    if work is None:
+        data = {**stage_data(problem, family, w, f_ceiling), "row_phase": row_phase}
+        results = pmap(_bounds_at, data, w.size, jobs)
+    else:
+        results = work.map(bounds_task, list(enumerate(row_phase)))
     per_spec = {s.label: ([r[0][k][0] for r in results], [r[0][k][1] for r in results])
                 for k, s in enumerate(problem.specs)}
     combined_lo, combined_hi = [r[1] for r in results], [r[2] for r in results]
