@@ -96,7 +96,8 @@ def excess(spec, loop: sp.Loop, w: np.ndarray, constants) -> np.ndarray:
 
 def spec_rows(problem, family: PlantFamily, w: np.ndarray, G: np.ndarray, F: np.ndarray,
               store: Responses | None = None, rows: np.ndarray | None = None,
-              progress: Callable[[str], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+              progress: Callable[[str], None] | None = None,
+              regions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Every spec over plants ``rows`` of ``family`` at every frequency ``w``, in blocks of CHUNK plants.
 
     Parameters
@@ -105,6 +106,8 @@ def spec_rows(problem, family: PlantFamily, w: np.ndarray, G: np.ndarray, F: np.
     store : the family's responses at ``w`` (:class:`Responses`); without it each block is evaluated from the
         expression trees and dropped.
     rows : the plants to evaluate (default: all).
+    regions : the first index into ``w`` of each of n_regions groups of consecutive frequencies (increasing
+        from 0); the outputs then hold each plant's largest excess per group, shape (n_specs, n_rows, n_regions).
 
     Returns
     -------
@@ -114,8 +117,9 @@ def spec_rows(problem, family: PlantFamily, w: np.ndarray, G: np.ndarray, F: np.
     w = np.asarray(w, dtype=float)
     rows = np.arange(family.size) if rows is None else np.asarray(rows, dtype=int)
     n_specs = len(problem.specs)
-    row_max = np.full((n_specs, rows.size), -np.inf)
-    row_arg = np.zeros((n_specs, rows.size), dtype=int)
+    shape = (n_specs, rows.size) if regions is None else (n_specs, rows.size, len(regions))
+    row_max = np.full(shape, -np.inf)
+    row_arg = np.zeros(shape, dtype=int)
     if store is not None and not (store.w is w or np.array_equal(store.w, w)):
         raise ValueError("spec_rows: the store holds another frequency grid")
     H = problem.sensor_response(w) if store is None else store.H
@@ -131,7 +135,7 @@ def spec_rows(problem, family: PlantFamily, w: np.ndarray, G: np.ndarray, F: np.
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 value = sp.closed_loop(spec.kind, loop)
             row_max[k, start : start + sel.size], row_arg[k, start : start + sel.size] = sp.worst_violation(
-                spec, value, w, problem.constants)
+                spec, value, w, problem.constants, regions)
         if progress:
             progress(f"checked {start + sel.size}/{rows.size} plants")
     return row_max, row_arg

@@ -56,10 +56,15 @@ def closed_loop(kind: str, loop: Loop):
     raise ValueError(f"unknown spec kind {kind!r}")
 
 
-def worst_violation(spec: Spec, value: np.ndarray, w: np.ndarray, constants) -> tuple[np.ndarray, np.ndarray]:
+def worst_violation(spec: Spec, value: np.ndarray, w: np.ndarray, constants,
+                    regions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Row maximum and its column of :func:`violation` (a nan, a pole on the axis, counts as +inf), without
     forming the dB array: the tracking excess is 20 log10 max(|f|/|T_U|, |T_L|/|f|), and the log is monotone,
-    so it is taken of the row maxima only. For the dense screen and the certificate's grid scan."""
+    so it is taken of the row maxima only. For the dense screen and the certificate's grid scan.
+
+    With ``regions`` (the first column of each of n_regions groups of consecutive columns, increasing from 0)
+    the maximum of each row in each group: both outputs then have shape (n_rows, n_regions).
+    """
     mag = np.abs(value)
     band = applies(spec, w)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -72,8 +77,13 @@ def worst_violation(spec: Spec, value: np.ndarray, w: np.ndarray, constants) -> 
             r = mag / bound_magnitude(spec, w, constants) - 1.0
             if not band.all():
                 r = np.where(band, r, -np.inf)
-        arg = np.argmax(r, axis=1)  # a nan is the largest (its first occurrence)
-        top = np.take_along_axis(r, arg[:, None], 1)[:, 0]
+        if regions is None:
+            arg = np.argmax(r, axis=1)  # a nan is the largest (its first occurrence)
+            top = np.take_along_axis(r, arg[:, None], 1)[:, 0]
+        else:
+            ends = np.append(regions[1:], r.shape[1])
+            arg = np.stack([a + np.argmax(r[:, a:b], axis=1) for a, b in zip(regions, ends)], axis=1)
+            top = np.take_along_axis(r, arg, 1)
         if spec.kind == "tracking":
             top = 20 * np.log10(top)
     return np.where(np.isnan(top), np.inf, top), arg

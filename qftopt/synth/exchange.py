@@ -250,7 +250,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
                 if progress:
                     progress(f"start {start} round {index}: spread met; prefilter fitted (relative margin "
                              f"{fitted.margin:.3g}), tracking screened")
-            box_added = _add_box_violators(problem, screen, layout, xd, ws, excess)
+            box_added = _add_box_violators(problem, screen, layout, xd, ws)
             if not box_added:
                 return StartResult(start, "certified", x, nres.objective, rounds, [], time.perf_counter() - t_start)
             added += box_added
@@ -302,15 +302,14 @@ def _add_violators(problem, screen, layout, x, ws, excess, unstable) -> int:
     return added
 
 
-def _add_box_violators(problem, screen, layout, x, ws, excess) -> int:
+def _add_box_violators(problem, screen, layout, x, ws) -> int:
     """The exchange over the continuous parameter box: the local maxima of each spec's excess between
     grid points (:func:`qftopt.verify.boxsearch.box_worst`) that violate it join the screen and the working set."""
     from ..verify.boxsearch import box_worst, family_of
 
     G = lambda w: layout.controller.evaluate(x, 1j * np.asarray(w))
     F = lambda w: layout.prefilter.evaluate(x, 1j * np.asarray(w))
-    found = box_worst(problem, (G, F), family=screen.family, frequencies=screen.w,
-                      row_worst=[(e.max, e.arg) for e in excess])
+    found = box_worst(problem, (G, F), family=screen.family, frequencies=screen.w, store=screen.store)
     points = [(k, p) for k, pts in enumerate(found) for p in pts[:ADD_PER_SPEC]]
     if not points:
         return 0

@@ -4,9 +4,10 @@ The check family is a grid of the parameter box, and a resonance or a crossover 
 parameter value between grid points. For each spec and each plant model, a bounded local search
 (SLSQP) maximises the spec's excess (:func:`qftopt.qft.specs.violation`) over the parameters that the
 model uses and log frequency, inside the parameter box and the spec's band (within the range of the
-frequency grid). The searches start from the worst grid plants of the model at their worst grid
-frequency, and from the best few of a seeded, scrambled Sobol set of interior plants, screened on the
-frequency grid first. Every candidate is evaluated through the problem's expression trees and
+frequency grid). The searches start from every local maximum of the model's excess over the grid
+(:mod:`qftopt.verify.starts`: neighbourhoods of the box x regions of frequency), from the local maxima on
+each face of the box and at each band edge (searched on that face), and from the best few of a seeded,
+scrambled Sobol set of interior plants, screened on the frequency grid first. Every candidate is evaluated through the problem's expression trees and
 :mod:`qftopt.qft.specs`, the code that evaluates the grid (:func:`scan`): no formula is typed twice.
 
 Coordinates: a parameter with min < max maps to u in [0, 1], linearly or logarithmically as its
@@ -33,8 +34,10 @@ from ..qft import dense
 from ..qft import specs as sp
 from ..qft.dense import excess
 from ..qft.family import PlantFamily, build
+from . import starts as st
 
-GRID_STARTS = 3  # searches per spec and model from its worst grid plants
+MAX_STARTS = 24  # searches per spec and model from the local maxima of the grid, the largest first
+FACE_STARTS = 2  # searches per spec, model and face (of the box, or a band edge) from its local maxima
 SOBOL_LOG2 = 3  # 2**3 interior plants per model: each parameter's range has one of them in each eighth
 SOBOL_STARTS = 2  # searches per spec and model from the best of them
 SEED = 0
@@ -104,19 +107,41 @@ def pair_loop(family: PlantFamily, responses: Responses, w: np.ndarray, with_dis
                    H=family.problem.sensor_response(w), Pd=Pd)
 
 
-def scan(problem: Problem, family: PlantFamily, responses: Responses, w: np.ndarray,
-         progress=None, store: dense.Responses | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Every spec over every plant of ``family`` at every frequency ``w`` (rad/s): :func:`qftopt.qft.dense.spec_rows`
-    with the design's G and F; ``store`` holds the family's responses at ``w`` when they were kept.
+@dataclass(frozen=True)
+class Scan:
+    """Every spec over a family on a frequency grid, reduced per frequency region (:func:`qftopt.verify.starts.regions`).
 
-    Returns
-    -------
-    row_max : (n_specs, n_plants), the largest excess of each plant (-inf where the spec's band misses ``w``).
-    row_arg : (n_specs, n_plants) int, the index into ``w`` where it occurs.
+    max, arg : (n_specs, n_plants, n_regions), each plant's largest excess in each region (-inf outside the
+        spec's band) and its index into ``w``.
     """
+
+    w: np.ndarray
+    regions: np.ndarray
+    max: np.ndarray
+    arg: np.ndarray
+
+    @property
+    def row_max(self) -> np.ndarray:
+        """(n_specs, n_plants): each plant's largest excess."""
+        return self.max.max(axis=2, initial=-np.inf)
+
+    @property
+    def row_arg(self) -> np.ndarray:
+        """(n_specs, n_plants): the index into ``w`` of each plant's largest excess."""
+        q = np.argmax(self.max, axis=2)
+        return np.take_along_axis(self.arg, q[..., None], 2)[..., 0]
+
+
+def scan(problem: Problem, family: PlantFamily, responses: Responses, w: np.ndarray,
+         progress=None, store: dense.Responses | None = None) -> Scan:
+    """Every spec over every plant of ``family`` at every frequency ``w`` (rad/s): :func:`qftopt.qft.dense.spec_rows`
+    with the design's G and F, per frequency region; ``store`` holds the family's responses at ``w`` when they
+    were kept."""
     w = np.asarray(w, dtype=float)
-    return dense.spec_rows(problem, family, w, responses.controller(w), responses.prefilter(w), store=store,
-                           progress=progress)
+    q = st.regions(problem, w)
+    mx, arg = dense.spec_rows(problem, family, w, responses.controller(w), responses.prefilter(w), store=store,
+                              progress=progress, regions=q)
+    return Scan(w, q, mx, arg)
 
 
 def points_family(problem: Problem, model: np.ndarray, values: Mapping[str, np.ndarray]) -> PlantFamily:
@@ -175,50 +200,57 @@ class BoxSearch:
         poles the certificate takes in addition to the grid's.
     searches : the number of local searches.
     seconds : wall time.
+    skipped : local maxima of the grid left without a search (beyond MAX_STARTS or FACE_STARTS per model
+        and face, the smallest first).
     """
 
     maxima: list[list[BoxPoint]]
     plants: PlantFamily
     searches: int
     seconds: float
+    skipped: int = 0
 
 
-def search(problem: Problem, responses: Responses, family: PlantFamily, w: np.ndarray, row_max: np.ndarray,
-           row_arg: np.ndarray, extra: Sequence[BoxPoint | None] = ()) -> BoxSearch:
-    """Maximise every spec's excess over each model's parameter box and the spec's band within [w[0], w[-1]].
+def search(problem: Problem, responses: Responses, family: PlantFamily, grid: Scan,
+           extra: Sequence[BoxPoint | None] = ()) -> BoxSearch:
+    """Maximise every spec's excess over each model's parameter box and the spec's band within the grid's range.
 
     Parameters
     ----------
-    family, w, row_max, row_arg : the grid plants, the frequency grid (rad/s, increasing) and :func:`scan` of them.
+    family, grid : the grid plants and :func:`scan` of them (on an increasing frequency grid, rad/s).
     extra : per spec, one more start (e.g. the grid's worst point refined in frequency), or None.
 
     Deterministic: the Sobol set is seeded (SEED) and the searches run in a fixed order.
     """
     t0 = time.perf_counter()
+    w = grid.w
     boxes = [_Box.of(problem, m) for m in range(len(problem.plants))]
     sobol = join(problem, [b.family(problem, qmc.Sobol(b.dim, scramble=True, seed=SEED).random_base2(SOBOL_LOG2))
                             for b in boxes if b.dim])
-    s_max, s_arg = scan(problem, sobol, responses, w)
-    maxima, ends = [], []
+    s_grid = scan(problem, sobol, responses, w)
+    s_max, s_arg = s_grid.row_max, s_grid.row_arg
+    maxima, ends, left = [], [], 0
+    near = _neighbours(problem, boxes, family)
     for k, spec in enumerate(problem.specs):
         lo, hi = max(spec.min_frequency, w[0]), min(spec.max_frequency, w[-1])
         found = []
         for b in boxes if lo <= hi else ():
-            starts = [_grid_starts(b, family, w, row_max[k], row_arg[k], GRID_STARTS),
-                      _grid_starts(b, sobol, w, s_max[k], s_arg[k], SOBOL_STARTS)]
+            starts, skipped = _local_starts(b, near[b.model], grid, k, spec, lo, hi)
+            left += skipped
+            starts.append((_grid_starts(b, sobol, w, s_max[k], s_arg[k], SOBOL_STARTS), None))
             if k < len(extra) and extra[k] is not None and extra[k].model == b.model:
-                starts.append(np.append(b.coords(extra[k].parameters, 1)[0], np.log(extra[k].frequency))[None])
-            found += [_maximise(problem, spec, b, responses, z, lo, hi) for z in np.vstack(starts)]
+                z = np.append(b.coords(extra[k].parameters, 1)[0], np.log(extra[k].frequency))
+                starts.append((z[None], None))
+            found += [_maximise(problem, spec, b, responses, z, lo, hi, fixed) for zs, fixed in starts for z in zs]
         ends += found
         maxima.append(_distinct(found))
     searches, ends = len(ends), _distinct(ends, frequency=False)
     plants = join(problem, [family_of(problem, ends), sobol])
-    return BoxSearch(maxima, plants, searches, time.perf_counter() - t0)
+    return BoxSearch(maxima, plants, searches, time.perf_counter() - t0, left)
 
 
 def box_worst(problem: Problem, design, family: PlantFamily | None = None, frequencies: np.ndarray | None = None,
-              row_worst: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
-              threshold: float = 0.0) -> list[list[BoxPoint]]:
+              store: dense.Responses | None = None, threshold: float = 0.0) -> list[list[BoxPoint]]:
     """Per spec, the points of the parameter box where its excess exceeds ``threshold``, worst first.
 
     The points are the distinct local maxima that :func:`search` finds, in (parameters, frequency).
@@ -228,11 +260,9 @@ def box_worst(problem: Problem, design, family: PlantFamily | None = None, frequ
     problem : the problem; its specs, plant models and parameter box.
     design : a :class:`qftopt.lti.design.Design`, or ``(G, F)``, callables of w (rad/s, array) returning the complex
         G(jw) and F(jw) of that shape, e.g. ``(lambda w: layout.controller.evaluate(x, 1j * w), ...)``.
-    family : the grid plants whose worst rows start the searches (default: the check family).
+    family : the grid plants whose local maxima start the searches (default: the check family).
     frequencies : rad/s, increasing: the grid of the starts, whose range bounds the search (default: the check grid).
-    row_worst : per spec, ``(max, arg)``: the largest excess (:func:`qftopt.qft.specs.violation`) of each plant of
-        ``family`` on ``frequencies``, shape (n_plants,), and its index into ``frequencies``, e.g. from the
-        exchange loop's screen; computed by :func:`scan` when omitted.
+    store : the responses of ``family`` at ``frequencies`` when they were kept (e.g. the exchange loop's screen).
     threshold : the excess above which a point is returned (0: the violations).
 
     Returns
@@ -243,11 +273,7 @@ def box_worst(problem: Problem, design, family: PlantFamily | None = None, frequ
     responses = Responses.of(design)
     family = family or build(problem, problem.grid.check_parameter_points)
     w = np.asarray(problem.grid.check if frequencies is None else frequencies, dtype=float)
-    if row_worst is None:
-        row_max, row_arg = scan(problem, family, responses, w)
-    else:
-        row_max, row_arg = np.array([m for m, _ in row_worst]), np.array([a for _, a in row_worst])
-    found = search(problem, responses, family, w, row_max, row_arg)
+    found = search(problem, responses, family, scan(problem, family, responses, w, store=store))
     return [[p for p in points if p.excess > threshold] for points in found.maxima]
 
 
@@ -274,34 +300,89 @@ def _grid_starts(b: _Box, family: PlantFamily, w: np.ndarray, vmax: np.ndarray, 
     return np.column_stack([u, np.log(w[varg[rows]])])
 
 
+def _neighbours(problem: Problem, boxes: Sequence[_Box], family: PlantFamily) -> list[tuple[np.ndarray, ...]]:
+    """Per model: its rows in ``family``, their unit coordinates and their neighbour table (:mod:`.starts`)."""
+    out = []
+    for b in boxes:
+        rows = np.nonzero(family.model == b.model)[0]
+        u = b.coords({name: v[rows] for name, v in family.values.items()}, rows.size)
+        out.append((rows, u, st.neighbours(u, st.NEIGHBOUR * st.spacing(u))))
+    return out
+
+
+def _local_starts(b: _Box, near: tuple[np.ndarray, ...], grid: Scan, k: int, spec: Spec, lo: float,
+                  hi: float) -> tuple[list[tuple[np.ndarray, int | None]], int]:
+    """The starts of spec ``k`` on model ``b`` from the grid (:mod:`qftopt.verify.starts`), as (z (m, dim + 1),
+    the coordinate held on its face or None), and the number of local maxima left without a search."""
+    rows, u, nb = near
+    values, cols = grid.max[k, rows], grid.arg[k, rows]
+    lw = np.log(grid.w)
+    out, seen, skipped = [], set(), 0
+
+    def add(sel: np.ndarray, nbs: np.ndarray, q_of: np.ndarray, cap: int, fixed: int | None, t=None) -> None:
+        nonlocal skipped
+        r, q = st.local_maxima(values[sel][:, q_of], nbs)
+        r, q = sel[r], q_of[q]
+        new = [i for i in range(r.size) if (r[i], q[i], fixed) not in seen and (r[i], q[i], None) not in seen]
+        skipped += max(0, len(new) - cap)
+        new = np.array(new[:cap], dtype=int)
+        r, q = r[new], q[new]
+        seen.update(zip(r.tolist(), q.tolist(), [fixed] * r.size))
+        z_t = lw[cols[r, q]] if t is None else np.full(r.size, t)
+        out.append((np.column_stack([u[r], z_t]), fixed))
+
+    every, all_q = np.arange(rows.size), np.arange(grid.regions.size)
+    add(every, nb, all_q, MAX_STARTS, None)
+    for i in range(b.dim):
+        for side in (0.0, 1.0):
+            on = np.nonzero(u[:, i] == side)[0]
+            add(on, st.on_face(nb, on), all_q, FACE_STARTS, i)
+    for edge, f in zip(st.band_columns(spec, grid.w), (lo, hi)):
+        q = int(np.searchsorted(grid.regions, edge, side="right")) - 1  # the edge's own region
+        add(every, nb, np.array([q]), FACE_STARTS, b.dim, np.log(f))
+    return out, skipped
+
+
 def _maximise(problem: Problem, spec: Spec, b: _Box, responses: Responses, z0: np.ndarray,
-              lo: float, hi: float) -> BoxPoint:
-    """One bounded local search of ``spec``'s excess over (u, ln w) from ``z0``; never worse than its start."""
+              lo: float, hi: float, fixed: int | None = None) -> BoxPoint:
+    """One bounded local search of ``spec``'s excess over (u, ln w) from ``z0``, on the face where coordinate
+    ``fixed`` keeps its start value (None: the whole domain); never worse than its start."""
     lb = np.append(np.zeros(b.dim), np.log(lo))
     ub = np.append(np.ones(b.dim), np.log(hi))
     z0 = np.clip(z0, lb, ub)
-    n = z0.size
+    if fixed is not None:
+        lb[fixed] = ub[fixed] = z0[fixed]
+    free = np.nonzero(ub > lb)[0]
+    n = free.size
 
-    def excess_at(z: np.ndarray) -> np.ndarray:  # (m, n) -> (m,)
+    def excess_at(z: np.ndarray) -> np.ndarray:  # (m, dim + 1) -> (m,)
         wz = np.clip(np.exp(z[:, -1]), lo, hi)  # exp(ln lo) may round below lo, out of the band
         loop = pair_loop(b.family(problem, z[:, :-1]), responses, wz, spec.kind == "disturbance")
         return np.clip(excess(spec, loop, wz, problem.constants), -HUGE, HUGE)
 
-    def negated(z: np.ndarray) -> tuple[float, np.ndarray]:
-        z = np.clip(z, lb, ub)
-        up, dn = np.minimum(z + STEP, ub), np.maximum(z - STEP, lb)
+    def full(y: np.ndarray) -> np.ndarray:  # the free coordinates -> the whole point
+        z = z0.copy()
+        z[free] = np.clip(y, lb[free], ub[free])
+        return z
+
+    def negated(y: np.ndarray) -> tuple[float, np.ndarray]:
+        z = full(y)
+        up, dn = np.minimum(z[free] + STEP, ub[free]), np.maximum(z[free] - STEP, lb[free])
         pts = np.tile(z, (2 * n + 1, 1))
-        pts[1 + np.arange(n), np.arange(n)] = up
-        pts[1 + n + np.arange(n), np.arange(n)] = dn
+        pts[1 + np.arange(n), free] = up
+        pts[1 + n + np.arange(n), free] = dn
         v = excess_at(pts)
         width = up - dn
         grad = np.divide(v[1 : n + 1] - v[n + 1 :], width, out=np.zeros(n), where=width > 0)
         return -float(v[0]), -grad
 
     v0 = float(excess_at(z0[None])[0])
-    res = minimize(negated, z0, jac=True, method="SLSQP", bounds=list(zip(lb, ub)),
-                   options={"maxiter": MAX_ITER, "ftol": 1e-13})
-    z, v = (np.clip(res.x, lb, ub), -float(res.fun)) if -res.fun > v0 else (z0, v0)
+    z, v = z0, v0
+    if n:
+        res = minimize(negated, z0[free], jac=True, method="SLSQP", bounds=list(zip(lb[free], ub[free])),
+                       options={"maxiter": MAX_ITER, "ftol": 1e-13})
+        if -res.fun > v0:
+            z, v = full(res.x), -float(res.fun)
     params = {k: float(a[0]) for k, a in b.values(z[None, :-1]).items()}
     return BoxPoint(b.model, params, float(np.clip(np.exp(z[-1]), lo, hi)), v)
 

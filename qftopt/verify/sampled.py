@@ -123,11 +123,12 @@ def certify(problem: Problem, design: Design, family: fam.PlantFamily | None = N
     min_decay = problem.grid.min_decay
     if store is not None and (store.family.size != family.size or not np.array_equal(store.w, w)):
         raise ValueError("certify: the stored responses are of another family or grid")
-    row_max, row_arg = bx.scan(problem, family, responses, w, progress, store=store)
+    scanned = bx.scan(problem, family, responses, w, progress, store=store)
+    row_max, row_arg = scanned.row_max, scanned.row_arg
     poles = _poles(family, design.controller, min_decay, w)
     grid = [_grid_worst(spec, family, design, w, row_max[k], row_arg[k], poles.windows)
             for k, spec in enumerate(problem.specs)]
-    found = bx.search(problem, responses, family, w, row_max, row_arg, extra=grid) if box else None
+    found = bx.search(problem, responses, family, scanned, extra=grid) if box else None
     notes = list(poles.notes)
     if found is not None and poles.rational:
         extra = _poles(found.plants, design.controller, min_decay)
@@ -169,7 +170,7 @@ def certify(problem: Problem, design: Design, family: fam.PlantFamily | None = N
         n_plants=family.size, n_frequencies=int(w.size), seconds=time.perf_counter() - t0,
         prefilter_stable=f_stable, hf_gain_ok=hf_ok, notes=notes, min_decay=float(min_decay), slowest_pole=poles.slowest,
         box=None if found is None else {"searches": found.searches, "plants": found.plants.size,
-                                        "seconds": found.seconds},
+                                        "seconds": found.seconds, "skipped": found.skipped},
     )
 
 

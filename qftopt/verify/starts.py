@@ -1,0 +1,105 @@
+"""Where the box search starts: every local maximum of a spec's excess over the grid, per model.
+
+The grid is the plants of a family (rows) x a frequency grid. The frequency grid is cut into regions
+(REGION_DECADES wide on a log scale; every spec's first and last in-band frequency, and the grid's ends, are
+regions of their own), and each plant's excess is reduced to its largest value per region by the one dense
+evaluator (:func:`qftopt.qft.dense.spec_rows` with ``regions``). A (plant, region) pair starts a search when no
+neighbour beats it: no plant of the same model within NEIGHBOUR grid spacings in the unit parameter box, at
+the same or an adjacent region, has a larger excess (ties go to the earlier pair). This is the single-linkage
+rule of multistart global optimisation (Rinnooy Kan and Timmer, Math. Programming 39, 1987) applied to the
+grid, so the number of searches follows the number of distinct local maxima, and a maximum far from the
+grid's worst (at the other end of a band, in another corner of the box) has a search of its own.
+
+The same rule on each face of the domain (the plants on a face of the parameter box with neighbours on that
+face; or a band edge, the spec's min or max frequency, with the values there) gives the face starts, which
+are searched on their face: a maximum on a face need not be a local maximum of the whole grid, and a search
+from inside the box need not reach the face.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..problem.model import Problem
+from ..qft.specs import applies
+
+REGION_DECADES = 0.25  # width of a frequency region
+NEIGHBOUR = 1.5  # grid spacings: the plants within this distance of a plant are its neighbours (axes and diagonals)
+BLOCK = 1 << 22  # ranks gathered per block of the neighbour test (16 MB of temporaries)
+
+
+def regions(problem: Problem, w: np.ndarray) -> np.ndarray:
+    """The first index into ``w`` (rad/s, increasing) of each frequency region, increasing from 0."""
+    w = np.asarray(w, dtype=float)
+    lw = np.log10(w)
+    bins = np.floor((lw - lw[0]) / REGION_DECADES).astype(int)
+    first = {0, *(np.nonzero(np.diff(bins))[0] + 1).tolist()}
+    for j in {0, w.size - 1, *(e for spec in problem.specs for e in band_columns(spec, w))}:
+        first |= {j, j + 1}  # a column of its own
+    return np.array(sorted(j for j in first if j < w.size), dtype=int)
+
+
+def band_columns(spec, w: np.ndarray) -> tuple[int, ...]:
+    """The first and last index into ``w`` inside the spec's band; () when the band misses ``w``."""
+    j = np.nonzero(applies(spec, w))[0]
+    return (int(j[0]), int(j[-1])) if j.size else ()
+
+
+def spacing(u: np.ndarray) -> float:
+    """The grid spacing of the points ``u`` (n, d): the median distance of a point to its nearest other point."""
+    if u.shape[0] < 2 or u.shape[1] == 0:
+        return 0.0
+    d, _ = cKDTree(u).query(u, k=2)
+    return float(np.median(d[:, 1]))
+
+
+def neighbours(u: np.ndarray, radius: float) -> np.ndarray:
+    """(n, k) int: for each point of ``u`` (n, d), the points within ``radius`` (itself included), padded with itself."""
+    n = u.shape[0]
+    if u.shape[1] == 0 or n < 2 or radius <= 0:
+        return np.arange(n)[:, None]
+    near = cKDTree(u).query_ball_point(u, radius)
+    k = max(len(p) for p in near)
+    return np.array([p + [i] * (k - len(p)) for i, p in enumerate(near)], dtype=int)
+
+
+def on_face(nb: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """The neighbour table of the points ``sel`` among themselves, indexed into ``sel``."""
+    inv = np.full(nb.shape[0], -1)
+    inv[sel] = np.arange(sel.size)
+    out = inv[nb[sel]]
+    return np.where(out < 0, np.arange(sel.size)[:, None], out)
+
+
+def local_maxima(values: np.ndarray, nb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (point, region) pairs that no neighbour beats, largest first.
+
+    Parameters
+    ----------
+    values : (n, n_regions) the excess of each point per frequency region; -inf where there is none.
+    nb : (n, k) the neighbours of each point (:func:`neighbours`); a pair's neighbours are its point's neighbours
+        (and the point itself) at the same and the adjacent regions.
+
+    Returns
+    -------
+    rows, cols : int arrays (m,) into ``values``, ordered by decreasing value.
+    """
+    n, q = values.shape
+    if n == 0 or q == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    # a strict order (ties: the earlier pair first) as ranks, so that "no neighbour beats it" is "its rank is the
+    # largest of its neighbourhood's"
+    flat_order = np.lexsort((-np.arange(n * q), values.ravel()))
+    rank = np.empty(n * q, dtype=np.int32)
+    rank[flat_order] = np.arange(n * q, dtype=np.int32)
+    rank = rank.reshape(n, q)
+    pad = np.pad(rank, ((0, 0), (1, 1)), constant_values=-1)
+    around = np.maximum(np.maximum(pad[:, :-2], pad[:, 2:]), rank)  # the same and the adjacent regions
+    best = np.empty_like(rank)
+    step = max(1, BLOCK // (q * nb.shape[1]))
+    for a in range(0, n, step):
+        best[a : a + step] = around[nb[a : a + step]].max(axis=1)
+    rows, cols = np.nonzero((rank >= best) & (values > -np.inf))
+    order = np.argsort(-values[rows, cols], kind="stable")
+    return rows[order], cols[order]
