@@ -1,6 +1,6 @@
 """Cold starts: every bundled problem with its [reference] removed (and the pump with a richer prefilter),
-solved at 1, 2, 4 (the default), 8 and 64 starts: certified or not, objective, wall time, and the fraction
-of single starts that the screen certified.
+solved at 1, 2, 4 (the default), 8 and 64 starts: the status (verified, or proved with --prove-time), objective,
+wall time, and the fraction of single starts that pass the screen.
 
     python benchmarks/cold_start.py [--starts 1,2,4,8,64] [--problems pump_actuator,...]
 
@@ -59,17 +59,19 @@ def main() -> None:
     ap.add_argument("--starts", default="1,2,4,8,64")
     ap.add_argument("--problems", default="pump_actuator,qft_toolbox_ex2,mass_spring")
     ap.add_argument("--variant-starts", default="1,2,4,8", help="start counts for the pump's structure variants")
+    ap.add_argument("--prove-time", type=float, default=None,
+                    help="seconds for the interval proof of each solve (default: none, the synthesis alone is timed)")
     args = ap.parse_args()
     counts = [int(s) for s in args.starts.split(",")]
-    print("| problem | starts | status | objective | wall s | single starts certified by the screen |")
+    print("| problem | starts | status | objective | wall s | single starts that pass the screen |")
     print("|---|---:|---|---|---:|---:|")
     variant_counts = [int(s) for s in args.variant_starts.split(",")]
     for name, problem in variants(args.problems.split(",")):
         for n in counts if "," not in name else variant_counts:
             t0 = time.perf_counter()
-            sol = solve(problem, starts=n, seed=0, jobs=2)
+            sol = solve(problem, starts=n, seed=0, jobs=2, prove_time=args.prove_time)
             wall = time.perf_counter() - t0
-            ok = sum(r.status == "certified" for r in sol.starts)
+            ok = sum(r.status == "screened" for r in sol.starts)
             print(f"| {name} | {n} | {sol.status} | {objective_text(problem, sol)} | {wall:.1f} | "
                   f"{ok}/{len(sol.starts)} |", flush=True)
 

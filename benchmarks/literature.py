@@ -3,9 +3,10 @@ richer controller structure (default flags, no reference used), as a Markdown ta
 
     python benchmarks/literature.py [--problems qft_toolbox_ex1,...] [--design-frequencies-only]
 
-For each problem, every named reference ([reference] and [[references]]) is certified by `qftopt check`'s
-certificate (dense grid, box search, closed-loop stability), and `solve` runs at its defaults (4 starts,
-seed 0, 2 worker processes) with every reference removed, at the problem file's structure and at the richer
+For each problem, every named reference ([reference] and [[references]]) is checked by `qftopt check`'s
+sampled certificate (dense grid, box search, closed-loop stability: "verified" or "violated"), and `solve` runs
+at its defaults (4 starts, seed 0, 2 worker processes, the interval proof within its default budget; its status
+is "proved", "verified" or "not converged") with every reference removed, at the problem file's structure and at the richer
 structure below, and for the problems of SPREAD (whose source poses tracking as a spread) in
 ``mode = "spread"`` at the file's structure. "worst margin" is the smallest margin in dB over the specs (negative: violated), with the
 spec's name; "unstable" counts closed loops (grid and box plants) with a root at Re s > -min_decay.
@@ -32,7 +33,7 @@ from qftopt.lti import design as dz
 from qftopt.problem import loader as pb
 from qftopt.qft import family as fam
 from qftopt.synth.solve import solve
-from qftopt.verify.sampled import _to_reported, certify, spec_values
+from qftopt.verify.sampled import certify, reported, spec_values
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -111,15 +112,16 @@ def rows_for(name: str, dfo: bool) -> list[str]:
             report = certify(problem, d, family=fam_d, frequencies=w, box=False)  # for the closed-loop poles
             for spec, r in zip(problem.specs, report.specs):  # the worst at the design points only, no refinement
                 v = spec_values(spec, fam_d, d, w, np.arange(fam_d.size))
-                r.margin_db = _to_reported(spec, float(np.max(v)))[2]
-            report.ok = all(r.margin_db >= 0 for r in report.specs) and report.stable
+                r.margin_db = reported(spec, float(np.max(v)))[2]
+                r.ok = r.margin_db >= 0
+            report.ok = all(r.ok for r in report.specs) and report.stable
         else:
             report = certify(problem, d)
         secs = time.perf_counter() - t0
         k_hf, g_hf = gains(problem, d.controller)
         src = f" ({ref.source})" if ref.source else ""
         out.append(f"| {name} | published: {ref.name}{src} | {tf_structure(d.controller)} | "
-                   f"{'yes' if report.ok else 'no'} | {margins(report)} | {loops(report)} | {k_hf} | {g_hf} | {secs:.1f} (check) |")
+                   f"{report.status} | {margins(report)} | {loops(report)} | {k_hf} | {g_hf} | {secs:.1f} (check) |")
     bare = dataclasses.replace(problem, reference=None, references=())
     if dfo:
         bare = design_frequencies_only(bare)
@@ -135,11 +137,11 @@ def rows_for(name: str, dfo: bool) -> list[str]:
         secs = time.perf_counter() - t0
         if sol.ok:
             k_hf, g_hf = gains(p, sol.design.controller)
-            out.append(f"| {name} | {label} | {structure_text(p.controller)} | yes | {margins(sol.report)} | "
+            out.append(f"| {name} | {label} | {structure_text(p.controller)} | {sol.status} | {margins(sol.report)} | "
                        f"{loops(sol.report)} | {k_hf} | {g_hf} | {secs:.1f} |")
         else:
             why = margins(sol.report) if sol.report is not None else (sol.binding[0]["spec"] if sol.binding else "-")
-            out.append(f"| {name} | {label} | {structure_text(p.controller)} | no ({sol.status}) | {why} | - | - | - | "
+            out.append(f"| {name} | {label} | {structure_text(p.controller)} | {sol.describe()} | {why} | - | - | - | "
                        f"{secs:.1f} |")
     return out
 
@@ -153,7 +155,7 @@ def main() -> None:
                else "dense certificate")
     print(f"Setting: {setting}. Machine: {platform.machine()}, {platform.system()}, Python {platform.python_version()}; "
           "qftopt solve at default flags (4 starts, seed 0, 2 jobs), references removed.\n")
-    print("| problem | design | controller structure | certified | worst margin dB (spec) | closed loops | k_hf dB | "
+    print("| problem | design | controller structure | status | worst margin dB (spec) | closed loops | k_hf dB | "
           "\\|G(jw)\\| dB at w rad/s | wall s |")
     print("|---|---|---|---|---|---|---|---|---:|")
     for name in args.problems.split(","):

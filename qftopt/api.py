@@ -6,7 +6,8 @@ Example
 >>> problem = qftopt.load_problem("problems/qft_toolbox_ex2.toml")
 >>> tighter = problem.replace("specs[1].bound", 1.8)          # validated like the file
 >>> design = qftopt.load_design("docs/designs/qft_toolbox_ex2.json")
->>> report = qftopt.certify(problem, design)                  # the independent dense certificate
+>>> report = qftopt.certify(problem, design)                  # sampled check, then the interval proof
+>>> report.status                                             # "proved", "verified" or "violated"
 >>> G, F = design.to_control()                                # python-control TransferFunctions
 >>> sampled = design.to_discrete(0.001, prewarp=100.0)        # Tustin coefficients
 """
@@ -20,6 +21,7 @@ from .lti import design as dz
 from .lti.design import Design
 from .problem import loader as pb
 from .problem.model import Problem
+from .verify.verdict import PROVE_TIME
 
 if TYPE_CHECKING:
     from .synth import Solution
@@ -73,8 +75,8 @@ def _design(problem: Problem, design: Design | str | Path) -> Design:
 
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initial: Design | None = None,
-          progress=None) -> Solution:
-    """Synthesise and certify a controller and prefilter (``qftopt solve``).
+          progress=None, prove_time: float | None = PROVE_TIME) -> Solution:
+    """Synthesise, verify and prove a controller and prefilter (``qftopt solve``).
 
     Parameters
     ----------
@@ -85,12 +87,15 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initi
     jobs : worker processes for the starts.
     initial : a design to start from (e.g. a neighbouring point's), used when its structure matches.
     progress : ``callable(str)`` for progress lines, or None.
+    prove_time : seconds for the interval proof of the design (shared by every proof of the solve; a violation
+        it finds joins the exchange loop); None or 0: no proof.
 
     Returns
     -------
     Solution
-        ``status`` ("certified", "infeasible", "not converged"), ``design`` (None unless certified),
-        ``report`` (the certificate), ``binding`` (the specs that bind a failure), ``timings``.
+        ``status`` ("proved", "verified" or "not converged"; :meth:`Solution.describe` adds the reason, e.g.
+        "locally infeasible from 4 starts"), ``design`` (None unless proved or verified), ``report`` (its
+        certificate and proof), ``binding`` (the specs that bind a failure), ``timings``.
     """
     from .errors import ProblemError
     from .synth import solve as _solve
@@ -99,22 +104,32 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initi
         raise ProblemError("starts", "must be at least 1")
     if int(jobs) < 1:
         raise ProblemError("jobs", "must be at least 1")
-    return _solve(problem, starts=int(starts), seed=int(seed), jobs=int(jobs), progress=progress, initial=initial)
+    if prove_time is not None and not prove_time >= 0:
+        raise ProblemError("prove_time", "must be a non-negative number of seconds")
+    return _solve(problem, starts=int(starts), seed=int(seed), jobs=int(jobs), progress=progress, initial=initial,
+                  prove_time=prove_time)
 
 
-def certify(problem: Problem, design: Design | str | Path = "reference") -> Report:
-    """The independent certificate (``qftopt check``): every spec over the plant box, and closed-loop poles.
+def certify(problem: Problem, design: Design | str | Path = "reference", prove_time: float | None = PROVE_TIME,
+            progress=None) -> Report:
+    """The independent check (``qftopt check``): the sampled certificate, then the interval proof.
 
     Parameters
     ----------
     design : a :class:`Design`, ``"reference"`` or a DESIGN.json path.
+    prove_time : seconds for the interval proof (:mod:`qftopt.verify.rigorous`) when the sampled check passes;
+        None or 0: no proof (the status is then at best "verified").
+    progress : ``callable(str)`` for progress lines (the proof also shows its own on stderr), or None.
 
     Returns
     -------
     Report
-        ``ok``, ``stable``, and per spec (``specs``) the worst value, bound, margin in dB and where; for a
-        tracking spec in spread mode, a note with the controller's dense spread.
+        ``status`` ("proved", "verified" or "violated"), ``ok`` (nothing violated), ``stable``, and per spec
+        (``specs``) the worst value, bound, margin in dB, where, and the proof's outcome and unresolved fraction
+        (``proof``, ``left``); ``proof`` holds the whole proof. For a tracking spec in spread mode, a note with
+        the controller's dense spread.
     """
+    from .verify import verdict
     from .verify.sampled import certify as _certify
 
     design = _design(problem, design)
@@ -126,6 +141,10 @@ def certify(problem: Problem, design: Design | str | Path = "reference") -> Repo
 
         family = build(problem, problem.grid.check_parameter_points)
         spread_note(problem, design, Responses.of(family, problem.grid.check), report)
+    if report.ok and prove_time:
+        if progress:
+            progress(f"the sampled check passed; proving over the whole box and band (budget {prove_time:g} s)")
+        verdict.prove(problem, design, report, prove_time, progress=progress is not None)
     return report
 
 
@@ -135,7 +154,7 @@ def compare(problem: Problem, design: Design | str | Path, against: Design | str
     Returns
     -------
     dict
-        ``{"problem", "designs": [a, b]}``; each design has ``certified``, ``specs`` (worst, bound, margin_db),
+        ``{"problem", "designs": [a, b]}``; each design has ``status`` (the sampled check's: "verified" or "violated"), ``specs`` (worst, bound, margin_db),
         ``k_hf_db``, ``relative_degree``, ``gain_db`` (|G(jw)| at four frequencies), ``crossover_range``,
         ``noise_peak_db``. :func:`qftopt.studies.compare.format_comparison` prints it as the CLI does.
     """

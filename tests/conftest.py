@@ -1,16 +1,41 @@
-"""Shared fixtures: the founding problem, its plant family, and a helper that writes problem files."""
+"""Shared fixtures and helpers: the founding problem, its plant family, a helper that writes problem files, the
+command line run in-process, and independent evaluations of the paper's and toolbox example 2's loops."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from qftopt import cli
 from qftopt.problem import loader as pb
 from qftopt.qft import family as fam
 
 ROOT = Path(__file__).resolve().parents[1]
 PUMP = ROOT / "problems" / "pump_actuator.toml"
+EX2 = ROOT / "problems" / "qft_toolbox_ex2.toml"
+
+
+def run_cli(args: list[str]) -> tuple[int, str, str]:
+    """``qftopt ARGS`` in-process: (exit code, stdout, stderr)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli.main(args)
+    return code, out.getvalue(), err.getvalue()
+
+
+def ex2_peaks(design: dict) -> tuple[float, float]:
+    """max |L/(1+L)| and max |1/(1+L)| of a DESIGN.json on toolbox example 2, P = k a/(s(s+a)), over k, a in
+    [1, 10] (13 x 13 grid) and 20000 frequencies: an independent check of its margin and sensitivity specs."""
+    w = np.geomspace(0.01, 1e5, 20000)
+    G = np.polyval(design["controller"]["num"], 1j * w) / np.polyval(design["controller"]["den"], 1j * w)
+    k, a = np.meshgrid(np.geomspace(1, 10, 13), np.geomspace(1, 10, 13))
+    P = (k.ravel() * a.ravel())[:, None] / (1j * w * (1j * w + a.ravel()[:, None]))
+    L = G * P
+    return float(np.abs(L / (1 + L)).max()), float(np.abs(1 / (1 + L)).max())
 
 
 @pytest.fixture(scope="session")

@@ -158,21 +158,55 @@ def test_export_bad_input_is_one_line(capsys):
     assert "--prewarp" in capsys.readouterr().err
 
 
+def ex2_loops(G: np.ndarray, w: np.ndarray, n: int = 31) -> np.ndarray:
+    """L = G P over an n x n log grid of k, a in [1, 10] for toolbox example 2, P = k a / (s (s + a)): (n*n, w)."""
+    k, a = (v.ravel()[:, None] for v in np.meshgrid(np.geomspace(1, 10, n), np.geomspace(1, 10, n)))
+    return G * k * a / (1j * w * (1j * w + a))
+
+
+def ex2_reference(s):
+    """The [reference] controller of ex2, typed from its TOML."""
+    return (3.0787e6 * s**2 + 3.5365e8 * s + 3.8529e8) / (s**3 + 1528.8 * s**2 + 1.0636e6 * s + 4.2810e7)
+
+
+def ex2_reference_tracking_excess(k: float, a: float, w: np.ndarray) -> np.ndarray:
+    """The tracking excess (dB) of the file's [reference] on ex2, typed from its TOML: G, F, T_U and T_L."""
+    s = 1j * w
+    F = 1 / (s**2 / 16 + 1.4 * s / 4 + 1)
+    L = ex2_reference(s) * k * a / (s * (s + a))
+    T = np.abs(F * L / (1 + L))
+    up = np.abs(0.6584 * (s + 30) / (s**2 + 4 * s + 19.752))
+    lo = np.abs(120 / (s**3 + 17 * s**2 + 82 * s + 120))
+    return np.maximum(20 * np.log10(T / up), 20 * np.log10(lo / T))
+
+
 def test_load_solve_certify_convert():
     """The issue's check: load, solve (warm-started from the stored design), certify, convert to python-control."""
     problem = qftopt.load_problem(EX2).replace("specs[1].bound", 1.9)
     stored = qftopt.load_design(EX2_DESIGN)
-    sol = qftopt.solve(problem, starts=1, jobs=1, initial=stored)
-    assert sol.status == "certified" and sol.ok
-    report = qftopt.certify(problem, sol.design)
-    assert report.ok and report.stable
+    sol = qftopt.solve(problem, starts=1, jobs=1, initial=stored, prove_time=None)
+    assert sol.status == "verified" and sol.ok and sol.report.proof is None  # no proof asked for
+    report = qftopt.certify(problem, sol.design, prove_time=None)
+    assert report.status == "verified" and report.stable
     (sens,) = [r for r in report.specs if r.kind == "sensitivity"]
-    assert sens.bound == 1.9 and sens.worst <= 1.9
+    assert sens.bound == 1.9 and sens.worst <= 1.9 * (1 + 1e-9)
+    # a brute-force scan of max |1/(1 + G P)| on a finer parameter grid than the check's: never above the
+    # certificate's box worst, and close to it
+    w = np.geomspace(0.01, 1e5, 20000)
+    d = sol.design.controller
+    scan = np.abs(1 / (1 + ex2_loops(np.polyval(d.num, 1j * w) / np.polyval(d.den, 1j * w), w))).max()
+    assert scan <= sens.worst * (1 + 1e-9) and scan >= sens.worst * (1 - 1e-3)
     G, _ = sol.design.to_control()
     assert 20 * np.log10(abs(G(1j * 1000.0))) == pytest.approx(
         20 * np.log10(abs(sol.design.controller.freqresp(1000.0))), abs=1e-9)
+    # the file's reference misses tracking by about 4e-5 dB at 0.1 rad/s on the plant k = 1, a = 10 (its TOML
+    # says), and keeps its margins and sensitivity well inside the bounds
+    assert ex2_reference_tracking_excess(1.0, 10.0, np.geomspace(0.1, 0.13, 301)).max() > 0
+    L = ex2_loops(ex2_reference(1j * w), w)
+    assert np.abs(L / (1 + L)).max() < 1.2 * 0.99 and np.abs(1 / (1 + L)).max() < 1.9 * 0.99
     cmp = qftopt.compare(problem, sol.design)
-    assert [d["certified"] for d in cmp["designs"]] == [True, qftopt.certify(problem, "reference").ok]
+    assert [d["status"] for d in cmp["designs"]] == ["verified", "violated"]
+    assert [s["ok"] for s in cmp["designs"][1]["specs"]] == [True, True, False]
 
 
 def test_replace_fields_moves_a_range_at_once(pump, write_problem):

@@ -187,7 +187,7 @@ def test_bad_min_decay(value, message):
         integrator_problem(min_decay=value)
 
 
-# ---------------------------------------------------------------- property: the box never reports less than the grid
+# ---------------------------------------------------------------- property: the certificate's worst against a brute-force scan
 TOOLBOX = {
     "name": "toolbox_like",
     "parameters": {"k": {"min": 1.0, "max": 10.0, "spacing": "log"}, "a": {"min": 1.0, "max": 10.0, "spacing": "log"}},
@@ -198,11 +198,26 @@ TOOLBOX = {
 }
 
 
-@settings(max_examples=15, deadline=None)
+def toolbox_values(gain, zero, pole, k, a, w) -> dict[str, np.ndarray]:
+    """|L/(1+L)|, |1/(1+L)| and |G/(1+L)| (0 above 30 rad/s) of G = gain (s/zero + 1)/(s/pole + 1), P = k a/(s(s+a))."""
+    s = 1j * w
+    g = gain * (s / zero + 1) / (s / pole + 1)
+    L = g * k * a / (s * (s + a))
+    return {"stability": np.abs(L / (1 + L)), "sensitivity": np.abs(1 / (1 + L)),
+            "control_effort": np.where(w <= 30.0, np.abs(g / (1 + L)), 0.0)}
+
+
+@settings(max_examples=6, deadline=None, derandomize=True)
 @given(gain=st.floats(0.1, 100.0), zero=st.floats(0.3, 300.0), pole=st.floats(1.0, 3000.0))
-def test_the_box_worst_is_never_below_the_grid_worst(gain, zero, pole):
+def test_the_certificate_reaches_the_worst_of_a_brute_force_scan(gain, zero, pole):
     prob = pb.from_dict({**TOOLBOX, "reference": {"controller": f"{gain!r}*(s/{zero!r} + 1)/(s/{pole!r} + 1)"}})
     report = verify.certify(prob, dz.reference(prob))
+    k, a = (v.ravel()[:, None] for v in np.meshgrid(np.geomspace(1, 10, 25), np.geomspace(1, 10, 25)))
+    w = np.geomspace(0.01, 10000, 3000)[None, :]
+    scan = toolbox_values(gain, zero, pole, k, a, w)
     for r in report.specs:
-        assert r.box_worst >= r.grid_worst
-        assert r.worst == r.box_worst and r.at == r.box_at
+        at = r.at["parameters"]
+        there = toolbox_values(gain, zero, pole, at["k"], at["a"], np.array(r.at["frequency"]))[r.kind]
+        # the reported worst is the value at its point (to the conditioning of |1 + L| near a closed-loop pole)
+        assert r.worst == pytest.approx(float(there), rel=1e-9 * max(1.0, r.worst))
+        assert scan[r.kind].max() <= r.worst * (1 + 1e-6)  # and no plant of a 4x finer grid does worse

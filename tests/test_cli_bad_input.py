@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from qftopt import cli
@@ -120,6 +121,10 @@ BAD_DESIGNS = {
     "bool coefficient": ('{"controller": {"num": [true], "den": [1, 0]}}', "controller.num"),
     "prefilter not an object": ('{"controller": {"num": [1], "den": [1, 0]}, "prefilter": 3}', "prefilter"),
     "overflowing coefficients": ('{"controller": {"num": [1e308, 1e308], "den": [1e-308, 0]}}', "controller"),
+    # issue 16, item 5: a degree that would hang the certificate, coefficients whose roots overflow
+    "degree 5000": (json.dumps({"controller": {"num": [1] * 5000, "den": [1] * 5001}}),
+                    "controller.num: degree 4999 is above the limit"),
+    "1e308 denominator": ('{"controller": {"num": [1, 1], "den": [1, 1e308, 1e308]}}', "controller: coefficients"),
 }
 
 
@@ -150,11 +155,30 @@ def test_bad_flags(argv, capsys):
     assert err.count("\n") == 1 and "Traceback" not in err
 
 
-@pytest.mark.parametrize("tf", ["0*s + 1e-300*s", "1e-300*s/(s + 1)", "1e-22/(1e-22*s**4 + s + 1e-30)"])
-def test_tiny_but_nonzero_plants_do_not_crash(tf, write_problem, capsys):
+# Plants many orders of magnitude below the bounds, with G = 1/s: |T| = |L/(1 + L)| is so small that the tracking
+# spec's lower bound 0.001/|jw + 1|^2 fails by hundreds of dB. Each case's |L(jw)|
+# is typed here; the closed loops are unstable: (1) and (2) keep a pole at s = 0 (P's zero cancels the integrator:
+# s + 1e-300 s, s (s + 1) + 1e-300 s), and (3)'s 1e-22 s^5 + s^2 + 1e-30 s + 1e-22 has two roots with s^3 near
+# -1e22 in the right half-plane.
+TINY = {
+    "0*s + 1e-300*s": lambda s: 1e-300 * s / s,
+    "1e-300*s/(s + 1)": lambda s: 1e-300 / (s + 1),
+    "1e-22/(1e-22*s**4 + s + 1e-30)": lambda s: 1e-22 / (s * (1e-22 * s**4 + s + 1e-30)),
+}
+
+
+@pytest.mark.parametrize("tf", sorted(TINY))
+def test_tiny_but_nonzero_plants_are_checked_not_crashed(tf, write_problem, capsys):
     code, out, err = run(["check", str(write_problem(_sub("a/(s + 1)", tf))), "--json"], capsys)
-    assert code in (0, 1) and err == ""
-    assert set(json.loads(out)) >= {"ok", "stable", "specs"}
+    assert code == 1 and err == ""
+    report = json.loads(out)
+    assert report["status"] == "violated" and report["stable"] is False
+    s = 1j * np.geomspace(0.01, 100, 300)  # the file's check grid
+    L = TINY[tf](s)
+    excess = 20 * np.log10(np.abs(0.001 / (s + 1) ** 2) / np.abs(L / (1 + L)))
+    tracking = report["specs"][2]
+    assert tracking["status"] == "violated" and tracking["worst"] == pytest.approx(excess.max(), rel=1e-9)
+    assert tracking["at"]["frequency"] == pytest.approx(abs(s[np.argmax(excess)]), rel=1e-9)
 
 
 # ---------------------------------------------------------------- exit codes and the JSON contract
@@ -182,8 +206,28 @@ def test_exit_0_when_everything_holds(write_problem, capsys):
     assert report["ok"] and report["stable"] and report["max_closed_loop_real_part"] < 0
     # the loop a/(s(s+1)) + 1: poles of s^2 + s + a; largest real part -1/2 for a in [1, 2]
     assert report["max_closed_loop_real_part"] == pytest.approx(-0.5, abs=1e-9)
+    assert report["status"] == "proved" and all(s["status"] == "proved" for s in report["specs"])
+    assert report["proof"]["ok"] and report["proof"]["stability"]["status"] == "proved"
     code, out, _ = run(["check", str(path)], capsys)
-    assert code == 0 and "CERTIFIED" in out and "NOT CERTIFIED" not in out
+    assert code == 0 and out.splitlines()[-1].startswith("PROVED") and "CERTIFIED" not in out
+
+
+def test_exit_4_when_verified_but_not_proved(write_problem, capsys):
+    code, out, _ = run(["check", str(write_problem(GOOD)), "--no-prove", "--json"], capsys)
+    report = json.loads(out)
+    assert code == 4 and report["status"] == "verified" and report["proof"] is None
+    assert all(s["status"] == "verified" and s["proof"] is None for s in report["specs"])
+    code, out, _ = run(["check", str(write_problem(GOOD)), "--no-prove"], capsys)
+    assert code == 4 and out.splitlines()[-1].startswith("VERIFIED") and "did not run" in out.splitlines()[-1]
+
+
+@pytest.mark.parametrize("args, flag", [(["--no-prove", "--prove-time", "5"], "--prove-time: not with --no-prove"),
+                                        (["--prove-time", "0"], "--prove-time: must be a positive"),
+                                        (["--prove-time", "inf"], "--prove-time: must be a positive"),
+                                        (["--prove-time", "3", "--time-limit", "3"], "--time-limit: is the old name")])
+def test_bad_proof_budget(args, flag, write_problem, capsys):
+    code, _, err = run(["check", str(write_problem(GOOD)), *args], capsys)
+    assert_bad(code, err, flag)
 
 
 def test_exit_1_for_the_paper_design(pump_path, capsys):

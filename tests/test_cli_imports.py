@@ -25,8 +25,9 @@ CHECK = f"""
 import contextlib, io
 from qftopt import cli
 with contextlib.redirect_stdout(io.StringIO()) as out:
-    code = cli.main(["check", {str(ROOT / "problems" / "qft_toolbox_ex2.toml")!r}])
-assert code in (0, 1) and "closed loops" in out.getvalue(), (code, out.getvalue())
+    code = cli.main(["check", {str(ROOT / "problems" / "qft_toolbox_ex2.toml")!r}, "--design",
+                     {str(ROOT / "docs" / "designs" / "qft_toolbox_ex2.json")!r}, "--prove-time", "2"])
+assert code in (0, 4) and "closed loops" in out.getvalue() and "interval proof" in out.getvalue(), (code, out.getvalue())
 """
 
 REPORT = f"""

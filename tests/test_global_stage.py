@@ -11,8 +11,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import ROOT
-from test_synth import ex2_peaks, run_cli
+from conftest import ROOT, ex2_peaks, run_cli
 
 from qftopt.problem import loader as pb
 from qftopt.qft import family as fam
@@ -85,21 +84,25 @@ def _without_reference(path) -> str:
     return text[: text.index("\n[reference]")] + "\n"
 
 
-def _cold_solve(write_problem, tmp_path, name: str) -> dict:
-    """``qftopt solve`` at default flags on a bundled problem with its [reference] removed; the DESIGN.json."""
+def _cold_solve(write_problem, tmp_path, name: str, *flags: str, status: str = "proved") -> dict:
+    """``qftopt solve`` at default flags (and ``flags``) on a bundled problem with its [reference] removed; the
+    DESIGN.json, whose status must be ``status``."""
     path = write_problem(_without_reference(ROOT / "problems" / f"{name}.toml"))
     out = tmp_path / f"{name}.json"
-    code, stdout, stderr = run_cli(["solve", str(path), "-o", str(out), "--quiet"])
-    assert code == 0, stdout + stderr
-    return json.loads(out.read_text())
+    code, stdout, stderr = run_cli(["solve", str(path), "-o", str(out), "--quiet", *flags])
+    assert code == {"proved": 0, "verified": 4}[status], stdout + stderr
+    d = json.loads(out.read_text())
+    assert d["status"] == status
+    return d
 
 
-def test_toolbox_ex2_cold_start_is_certified_at_default_flags(write_problem, tmp_path):
-    t_max, s_max = ex2_peaks(_cold_solve(write_problem, tmp_path, "qft_toolbox_ex2"))
+def test_toolbox_ex2_cold_start_is_verified_at_default_flags(write_problem, tmp_path):
+    # the sampled check only: the proof of this problem's tracking spec takes longer than a unit test
+    t_max, s_max = ex2_peaks(_cold_solve(write_problem, tmp_path, "qft_toolbox_ex2", "--no-prove", status="verified"))
     assert t_max <= 1.2 * (1 + 1e-6) and s_max <= 2.0 * (1 + 1e-6)
 
 
-def test_mass_spring_cold_start_is_certified_at_default_flags(write_problem, tmp_path):
+def test_mass_spring_cold_start_is_proved_at_default_flags(write_problem, tmp_path):
     d = _cold_solve(write_problem, tmp_path, "mass_spring")
     w = np.geomspace(1e-3, 1e4, 20000)
     s = 1j * w
@@ -171,7 +174,7 @@ def test_a_pole_at_the_box_edge_is_removed_and_the_design_re_solved():
     screen = Screen(prob, family, screen_frequencies(prob))
     x = np.log([0.96, 0.64, 0.64, 7.5, 1000.0])
     assert degenerate.has_top_edge(layout, x)
-    start = exchange.StartResult(0, "certified", x, 0.0)
+    start = exchange.StartResult(0, "screened", x, 0.0)
     got = degenerate.resolve(prob, layout, screen, family, start)
     assert got is not None and got.report.ok
     assert got.removed == ["G.pole[1]"]
@@ -206,17 +209,19 @@ minimize = "hf_gain"
 """
 
 
-def test_a_delay_plant_is_certified_by_the_argument_principle(write_problem, tmp_path):
+def test_a_delay_plant_is_verified_by_the_argument_principle(write_problem, tmp_path):
     """A loop with exp(-T s) has no pole list; the certificate counts its closed-loop roots by the argument
-    principle (qftopt/verify/delay.py), so the solve ends certified. Cross-check with a different formula:
-    the closed-loop poles of the design with an [8/8] Pade approximant of every corner plant's delay."""
+    principle (qftopt/verify/delay.py), so the solve ends verified (the interval proof has no enclosure of a
+    delay). Cross-check with a different formula: the closed-loop poles of the design with an [8/8] Pade
+    approximant of every corner plant's delay."""
     import json
     from math import factorial
 
     out = tmp_path / "delay.json"
     code, stdout, stderr = run_cli(["solve", str(write_problem(DELAY)), "-o", str(out), "--quiet", "--starts", "1"])
-    assert code == 0 and out.exists(), stdout + stderr
-    assert "argument principle" in stdout and "CERTIFIED" in stdout
+    assert code == 4 and out.exists(), stdout + stderr
+    assert "argument principle" in stdout and stdout.splitlines()[-1].startswith("VERIFIED")
+    assert "no interval enclosure" in json.loads(out.read_text())["certificate"]["proof"]["specs"][0]["reason"]
     g = json.loads(out.read_text())["controller"]
     c = [factorial(16 - i) * factorial(8) / (factorial(16) * factorial(i) * factorial(8 - i)) for i in range(9)]
     for k in (1.0, 2.0):

@@ -1,4 +1,4 @@
-"""Issue 12: named references, open-loop unstable and delay plants certified.
+"""Issue 12: named references, open-loop unstable and delay plants checked.
 
 Expected values come from closed forms: Routh on the unstable family's s^2 + kCs + (kCa - 2.5), the
 crossing delays of K exp(-Ts)/s (stable iff K T < pi/2, a new pair of right-half-plane roots at every
@@ -95,8 +95,8 @@ def test_unstable_family_static_gain_solve():
 
     problem = pb.load(PROBLEMS / "unstable_family.toml")
     problem = pb.Problem(**{**problem.__dict__, "reference": None, "references": ()})
-    sol = solve(problem, starts=2, jobs=1)
-    assert sol.ok and sol.report.stable
+    sol = solve(problem, starts=2, jobs=1, prove_time=None)
+    assert sol.status == "verified" and sol.report.stable
     c = sol.design.controller.gain
     # |T(0)| = kCa/(kCa - 2.5) <= 2.1 at k = 1, a = 0.1 (the worst member) needs C >= 5.25/(1.1 * 0.1)
     assert 5.25 / 0.11 <= c <= 1.005 * 5.25 / 0.11

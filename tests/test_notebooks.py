@@ -136,7 +136,7 @@ def test_03_time_domain(executed):
 
 def test_04_new_problem(executed):
     s = executed("04_new_problem")
-    assert s["status"] == "certified" and s["certified"]
+    assert s["status"] == "proved" and s["certified"]  # the solve's interval proof closes on this small problem
     num, den = s["controller"]["num"], s["controller"]["den"]
     w = np.geomspace(1e-2, 2e4, 4000)
     G = np.polyval(num, 1j * w) / np.polyval(den, 1j * w)

@@ -1,6 +1,6 @@
 """``qftopt pareto`` by the epsilon-constraint method on QFT Toolbox example 2 (k_hf against the noise gain).
 
-Each certified point's noise-to-control peak max |G H/(1+L)| (H = 1 here) is recomputed from its controller
+Each point's noise-to-control peak max |G H/(1+L)| (H = 1 here) is recomputed from its controller
 coefficients on a 25 x 25 log grid of the plant box (k, a in [1, 10]) with numpy, not qftopt's formulas.
 """
 
@@ -27,19 +27,20 @@ def _noise_peak(num, den) -> float:
     return float(np.abs(G / (1 + G * P)).max())
 
 
-def test_front_points_are_certified_and_trade_off(tmp_path, capsys):
+def test_front_points_are_verified_and_trade_off(tmp_path, capsys):
     out, fig = tmp_path / "front.csv", tmp_path / "front.png"
     code = cli.main(["pareto", EX2, "--minimize", "hf_gain", "--versus", "noise_effort", "--points", "2",
-                     "--range", "600:850", "--starts", "1", "--quiet", "-o", str(out), "--plot", str(fig)])
+                     "--range", "600:850", "--starts", "1", "--quiet", "--no-prove", "-o", str(out), "--plot", str(fig)])
     assert code == 0
     text = capsys.readouterr().out
-    assert "the problem's [reference]" in text and "not certified (violates tracking (W7))" in text
+    assert "the problem's [reference]" in text and "violated (violates tracking (W7))" in text
+    assert "certified" not in text
     with out.open(newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     bound = "specs[3].bound"  # the added noise_effort spec, after the file's three
     assert [float(r[bound]) for r in rows] == [600.0, 850.0]
     for r in rows:
-        assert r["status"] == "certified"
+        assert r["status"] == "verified"
         peak = _noise_peak(json.loads(r["controller_num"]), json.loads(r["controller_den"]))
         assert peak <= float(r[bound]) * (1 + 1e-6)
         assert peak <= float(r["worst:noise_effort"]) * (1 + 1e-6)  # the certificate's worst covers the grid

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import tomllib
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -124,7 +125,7 @@ def sliver(spec, problem, P, P0, H, w, phase, mag) -> bool:
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_lft_coefficients_reproduce_closed_loop(kind):
-    rng = np.random.default_rng(abs(hash(kind)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(kind.encode()))  # hash() of a str is salted per process
     P, H, Pd, L = (rng.normal(size=50) + 1j * rng.normal(size=50) for _ in range(4))
     alpha, beta = qft.lft_coefficients(kind, P, H, Pd)
     direct = sp.closed_loop(kind, sp.Loop(P=P, G=L / (P * H), F=1.0, H=H, Pd=Pd))

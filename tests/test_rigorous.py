@@ -255,7 +255,7 @@ def test_cli_rigorous_exit_codes_and_json(tmp_path, capsys):
 @pytest.mark.parametrize("args, message", [
     (["--rigorous", "--time-limit", "0"], "--time-limit: must be a positive number"),
     (["--rigorous", "--time-limit", "nan"], "--time-limit: must be a positive number"),
-    (["--time-limit", "5"], "--time-limit: only with --rigorous"),
+    (["--no-prove", "--time-limit", "5"], "--time-limit: not with --no-prove"),
 ])
 def test_cli_rigorous_bad_flags(tmp_path, capsys, args, message):
     assert main(["check", _write(tmp_path, 2.0), *args]) == 2

@@ -128,7 +128,7 @@ def test_a_prefilter_that_cannot_place_the_spread_is_a_failure_with_the_binding_
     assert result.binding[0]["spec"] == "tracking (W7)" and "spread mode" in result.binding[0]["reason"]
 
 
-def test_check_of_a_spread_problem_certifies_tracking_and_shows_the_spread(tmp_path, capsys):
+def test_check_of_a_spread_problem_checks_tracking_and_shows_the_spread(tmp_path, capsys):
     path = tmp_path / "ex2_spread.toml"
     path.write_text(ex2_text())
     code = cli.main(["check", str(path)])
@@ -138,12 +138,12 @@ def test_check_of_a_spread_problem_certifies_tracking_and_shows_the_spread(tmp_p
     assert "note: spread (tracking (W7), information)" in out
 
 
-def test_solve_in_spread_mode_is_certified_by_brute_force(tmp_path):
+def test_solve_in_spread_mode_is_verified_by_brute_force(tmp_path):
     from qftopt.synth.solve import solve
 
     problem = load(tmp_path, ex2_text(reference=False))
-    sol = solve(problem, starts=1, jobs=1)
-    assert sol.status == "certified", sol.binding
+    sol = solve(problem, starts=1, jobs=1, prove_time=None)
+    assert sol.status == "verified", sol.binding
     g, f = sol.design.controller, sol.design.prefilter
     grid = np.geomspace(1, 10, 13)
     k, a = (v.ravel() for v in np.meshgrid(grid, grid))

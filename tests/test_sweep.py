@@ -1,4 +1,4 @@
-"""``qftopt sweep``: certified rows checked against plants typed here, a resumable CSV, warm starts, bad input, Dask.
+"""``qftopt sweep``: verified rows checked against plants typed here, a resumable CSV, warm starts, bad input, Dask.
 
 The small problem is QFT Toolbox example 2 (P = k a/(s(s+a)), k, a in [1, 10], H = 1), whose
 sensitivity peak is recomputed from each row's controller coefficients on a 25 x 25 log grid of the box
@@ -37,18 +37,21 @@ def _sensitivity_peak(num, den) -> float:
 @pytest.fixture(scope="module")
 def first_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep") / "s.csv"
+    # a short proof budget: ex2's tracking spec is not proved in it, so each row is verified with the fraction left
     code = cli.main(["sweep", EX2, "--vary", "specs[1].bound=1.8,2.2", "--starts", "1", "--jobs", "2", "--quiet",
-                     "-o", str(out)])
+                     "--prove-time", "3", "-o", str(out)])
     return code, out
 
 
-def test_rows_are_certified_and_hold_on_independent_plants(first_run):
+def test_rows_are_verified_and_hold_on_independent_plants(first_run):
     code, out = first_run
     assert code == 0
     rows = _rows(out)
     assert [float(r["specs[1].bound"]) for r in rows] == [1.8, 2.2]
     for r in rows:
-        assert r["status"] == "certified"
+        assert r["status"] == "verified"
+        left = [float(r[c]) for c in r if c.startswith("left:")]
+        assert len(left) == 3 and all(0 <= f <= 1 for f in left) and float(r["left:tracking (W7)"]) > 0
         num, den = json.loads(r["controller_num"]), json.loads(r["controller_den"])
         g = np.polyval(num, 1000j) / np.polyval(den, 1000j)  # the problem's high frequency
         assert 20 * np.log10(abs(g)) == pytest.approx(float(r["gain_hf_db"]), abs=1e-6)
@@ -60,7 +63,8 @@ def test_rerun_skips_done_points_and_warm_starts_a_new_one(first_run, monkeypatc
     _, out = first_run
     before = _rows(out)
     monkeypatch.setattr(sw, "solve_point", lambda *a: pytest.fail("a point already in the CSV was solved again"))
-    assert cli.main(["sweep", EX2, "--vary", "specs[1].bound=1.8,2.2", "--quiet", "--starts", "1", "-o", str(out)]) == 0
+    assert cli.main(["sweep", EX2, "--vary", "specs[1].bound=1.8,2.2", "--quiet", "--starts", "1", "--no-prove",
+                     "-o", str(out)]) == 0
     assert _rows(out) == before
     monkeypatch.undo()
     calls, real = [], sw.solve_point
@@ -70,19 +74,20 @@ def test_rerun_skips_done_points_and_warm_starts_a_new_one(first_run, monkeypatc
         return real(*args)
 
     monkeypatch.setattr(sw, "solve_point", spy)
-    assert cli.main(["sweep", EX2, "--vary", "specs[1].bound=1.8:2.2:3", "--quiet", "--starts", "1",
+    assert cli.main(["sweep", EX2, "--vary", "specs[1].bound=1.8:2.2:3", "--quiet", "--starts", "1", "--no-prove",
                      "-o", str(out)]) == 0
     rows = _rows(out)
     assert len(calls) == 1 and calls[0][2] == (("specs[1].bound", 2.0),)
     assert [float(r["specs[1].bound"]) for r in rows] == [1.8, 2.0, 2.2]
     assert rows[1]["warm_start_from"] == "0"  # the nearest solved point (a tie with 2.2 goes to the lower index)
-    assert rows[1]["status"] == "certified"
+    assert rows[1]["status"] == "verified" and rows[1]["left:tracking (W7)"] == ""  # no proof ran
     # a looser sensitivity bound only enlarges the feasible set; with warm starts from the neighbours the
     # local search must not come out worse (the issue's check of monotonicity)
     objective = [float(r["objective"]) for r in rows]
     assert objective[0] >= objective[1] - 1e-9 and objective[1] >= objective[2] - 1e-9, objective
     # a rerun over a sub-grid solves nothing and keeps the rows outside it
-    assert cli.main(["sweep", EX2, "--vary", "specs[1].bound=2.0", "--quiet", "--starts", "1", "-o", str(out)]) == 0
+    assert cli.main(["sweep", EX2, "--vary", "specs[1].bound=2.0", "--quiet", "--starts", "1", "--no-prove",
+                     "-o", str(out)]) == 0
     assert len(calls) == 1
     assert sorted(float(r["specs[1].bound"]) for r in _rows(out)) == [1.8, 2.0, 2.2]
 
@@ -108,10 +113,10 @@ def test_dask_local_cluster(tmp_path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as c:
         out = tmp_path / "d.csv"
-        assert cli.main(["sweep", EX2, "--vary", "specs[1].bound=2.0", "--starts", "1", "--quiet",
+        assert cli.main(["sweep", EX2, "--vary", "specs[1].bound=2.0", "--starts", "1", "--quiet", "--no-prove",
                          "--executor", f"dask://{c.scheduler_address}", "-o", str(out)]) == 0
     (row,) = _rows(out)
-    assert row["status"] == "certified"
+    assert row["status"] == "verified"
     assert _sensitivity_peak(json.loads(row["controller_num"]), json.loads(row["controller_den"])) <= 2.0 * (1 + 1e-6)
 
 
@@ -120,11 +125,11 @@ def test_a_failed_point_has_its_status_and_binding_spec_and_no_objective(write_p
     no_reference = write_problem(text[: text.index("[reference]")])  # the start then comes from the global stage
     out = tmp_path / "f.csv"
     assert cli.main(["sweep", str(no_reference), "--vary", "specs[1].bound=1.01", "--starts", "1", "--quiet",
-                     "-o", str(out), "--plot", str(tmp_path / "f.png")]) == 0
+                     "--no-prove", "-o", str(out), "--plot", str(tmp_path / "f.png")]) == 0
     (row,) = _rows(out)
     assert row["status"] == "not converged"
     assert "clears the QFT bounds" in row["binding"]  # |S| <= 1.01 leaves no room on the Nichols chart
     empty = ["objective", "k_hf_db", "gain_hf_db", "controller_num"]
-    empty += [c for c in row if c.startswith(("margin", "worst"))]
+    empty += [c for c in row if c.startswith(("margin", "worst", "left"))]
     assert all(row[c] == "" for c in empty)
     assert "not converged" in capsys.readouterr().out

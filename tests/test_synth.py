@@ -16,7 +16,7 @@ import json
 import casadi as ca
 import numpy as np
 import pytest
-from conftest import ROOT, paper_plant, paper_response
+from conftest import EX2, ROOT, ex2_peaks, paper_plant, paper_response, run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -25,15 +25,6 @@ from qftopt.problem import loader as pb
 from qftopt.problem.cplx import Pair
 from qftopt.synth import nyquist
 from qftopt.synth.structure import Layout
-
-EX2 = ROOT / "problems" / "qft_toolbox_ex2.toml"
-
-
-def run_cli(args: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = cli.main(args)
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")
@@ -149,14 +140,15 @@ def brute_force_pump(design: dict, w: np.ndarray) -> dict:
 @pytest.fixture(scope="module")
 def pump_solution(tmp_path_factory):
     out = tmp_path_factory.mktemp("solve") / "design.json"
+    # the sampled check only: the pump's proof takes longer than a unit test (benchmarks/rigorous.py)
     code, stdout, stderr = run_cli(["solve", str(ROOT / "problems" / "pump_actuator.toml"), "-o", str(out),
-                                    "--starts", "1", "--jobs", "1"])
+                                    "--starts", "1", "--jobs", "1", "--no-prove"])
     return code, stdout, stderr, out
 
 
-def test_pump_solve_is_certified_by_the_paper_equations_and_beats_eq_27_at_100_rad_s(pump_solution):
+def test_pump_solve_is_verified_by_the_paper_equations_and_beats_eq_27_at_100_rad_s(pump_solution):
     code, stdout, stderr, out = pump_solution
-    assert code == 0, stdout + stderr
+    assert code == 4, stdout + stderr  # verified, not proved
     assert "round 0" in stderr  # progress was shown
     design = json.loads(out.read_text())
     w = np.geomspace(1e-3, 1e5, 6000)
@@ -169,13 +161,16 @@ def test_pump_solve_is_certified_by_the_paper_equations_and_beats_eq_27_at_100_r
     assert design["gain_at_high_frequency_db"] == pytest.approx(20 * np.log10(g100), abs=1e-9)
     for key in ("zeros", "poles", "gain", "num", "den"):
         assert key in design["controller"] and key in design["prefilter"]
-    assert design["certificate"]["ok"] and design["solver"]["starts"][0]["rounds"]
+    assert design["status"] == design["certificate"]["status"] == "verified" and design["certificate"]["ok"]
+    assert design["certificate"]["proof"] is None and design["solver"]["starts"][0]["rounds"]
 
 
 def test_solved_design_passes_qftopt_check(pump_solution):
     *_, out = pump_solution
-    code, stdout, _ = run_cli(["check", str(ROOT / "problems" / "pump_actuator.toml"), "--design", str(out)])
-    assert code == 0 and "CERTIFIED" in stdout
+    code, stdout, _ = run_cli(["check", str(ROOT / "problems" / "pump_actuator.toml"), "--design", str(out),
+                               "--prove-time", "5"])
+    assert code == 4 and stdout.splitlines()[-1].startswith("VERIFIED") and "CERTIFIED" not in stdout
+    assert "% of box x band left" in stdout.splitlines()[-1]  # the proof ran and says what it left
 
 
 def test_compare_against_the_reference(pump_solution):
@@ -184,7 +179,7 @@ def test_compare_against_the_reference(pump_solution):
     assert code == 0
     cmp = json.loads(stdout)
     ours, ref = cmp["designs"]
-    assert ours["certified"] and not ref["certified"]
+    assert (ours["status"], ref["status"]) == ("verified", "violated")
     assert ref["k_hf_db"] == pytest.approx(20 * np.log10(200 * 20**2 / 8), abs=1e-6)  # eq. (27): 200*400/8
     assert ours["gain_db"]["100"] < ref["gain_db"]["100"] - 10
 
@@ -194,8 +189,8 @@ def test_classical_problem_is_solved_deterministically(tmp_path):
     for i in range(2):
         out = tmp_path / f"d{i}.json"
         code, stdout, stderr = run_cli(["solve", str(EX2), "-o", str(out), "--starts", "2", "--seed", "7",
-                                        "--jobs", "1", "--quiet"])
-        assert code == 0, stdout + stderr
+                                        "--jobs", "1", "--quiet", "--no-prove"])
+        assert code == 4, stdout + stderr
         outs.append(json.loads(out.read_text()))
     assert outs[0]["controller"]["num"] == outs[1]["controller"]["num"]
     assert outs[0]["prefilter"]["den"] == outs[1]["prefilter"]["den"]
@@ -203,18 +198,7 @@ def test_classical_problem_is_solved_deterministically(tmp_path):
     assert t_max <= 1.2 * (1 + 1e-6) and s_max <= 2.0 * (1 + 1e-6)
 
 
-def ex2_peaks(design: dict) -> tuple[float, float]:
-    """max |L/(1+L)| and max |1/(1+L)| of a DESIGN.json on toolbox example 2, P = k a/(s(s+a)), over k, a in
-    [1, 10] (13 x 13 grid) and 20000 frequencies: an independent check of its margin and sensitivity specs."""
-    w = np.geomspace(0.01, 1e5, 20000)
-    G = np.polyval(design["controller"]["num"], 1j * w) / np.polyval(design["controller"]["den"], 1j * w)
-    k, a = np.meshgrid(np.geomspace(1, 10, 13), np.geomspace(1, 10, 13))
-    P = (k.ravel() * a.ravel())[:, None] / (1j * w * (1j * w + a.ravel()[:, None]))
-    L = G * P
-    return float(np.abs(L / (1 + L)).max()), float(np.abs(1 / (1 + L)).max())
-
-
-def test_impossible_specs_are_reported_not_certified(write_problem, tmp_path):
+def test_impossible_specs_are_reported_not_converged(write_problem, tmp_path):
     # |1/(1+L)| <= 1.02 at every frequency is impossible for a loop of relative degree >= 2
     # (Bode's sensitivity integral: the area of log|S| is zero, so |S| > 1 somewhere).
     text = EX2.read_text().replace("bound = 2.0", "bound = 1.02")
@@ -222,7 +206,7 @@ def test_impossible_specs_are_reported_not_certified(write_problem, tmp_path):
     out = tmp_path / "never.json"
     code, stdout, _ = run_cli(["solve", str(path), "-o", str(out), "--starts", "1", "--jobs", "1", "--quiet"])
     assert code == 1
-    assert stdout.startswith(("infeasible", "not converged"))
+    assert stdout.startswith("not converged") and "infeasible:" not in stdout
     assert "binding: sensitivity" in stdout
     assert not out.exists()
 
@@ -238,8 +222,9 @@ def test_nearest_reference_lists_the_changes(write_problem, tmp_path):
     text = EX2.read_text().replace('minimize = "hf_gain"', 'minimize = "nearest_reference"')
     path = write_problem(text)
     out = tmp_path / "near.json"
-    code, stdout, stderr = run_cli(["solve", str(path), "-o", str(out), "--starts", "1", "--jobs", "1", "--quiet"])
-    assert code == 0, stdout + stderr
+    code, stdout, stderr = run_cli(["solve", str(path), "-o", str(out), "--starts", "1", "--jobs", "1", "--quiet",
+                                    "--no-prove"])
+    assert code == 4, stdout + stderr
     d = json.loads(out.read_text())
     changes = d["changes"]
     assert changes and all({"variable", "reference", "design"} <= set(c) for c in changes)

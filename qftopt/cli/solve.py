@@ -1,4 +1,9 @@
-"""``qftopt solve PROBLEM [-o DESIGN.json] [--json] [--starts N] [--seed S]``: synthesise and certify."""
+"""``qftopt solve PROBLEM [-o DESIGN.json] [--json] [--starts N] [--seed S] [--prove-time S | --no-prove]``.
+
+Synthesise, verify (dense grid and box search) and prove (interval branch and bound, within the budget; its
+counterexamples join the exchange loop). Exit codes: 0 proved, 4 verified (the design is written; the proof did
+not close or was skipped), 1 not converged (no design), 2 bad input.
+"""
 
 from __future__ import annotations
 
@@ -10,10 +15,11 @@ from ..errors import ProblemError
 from ..problem import loader as pb
 from ..studies.designfile import solution_dict
 from ..studies.reports import dumps, format_report
+from .options import EXIT, add_prove_flags, prove_time
 
 
 def add_parser(sub):
-    p = sub.add_parser("solve", help="synthesise a certified controller and prefilter (CasADi + IPOPT)")
+    p = sub.add_parser("solve", help="synthesise a proved controller and prefilter (CasADi + IPOPT, interval proof)")
     p.add_argument("problem", help="problem file (TOML)")
     p.add_argument("-o", "--output", default="design.json", help="where to write the design (default design.json)")
     p.add_argument("--json", action="store_true", help="print the design file's content as JSON")
@@ -24,6 +30,7 @@ def add_parser(sub):
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--objective", choices=pb.OBJECTIVES, help="override [objective] minimize")
     p.add_argument("--frequency", type=float, help="with --objective gain_at: the frequency, rad/s")
+    add_prove_flags(p, "the design (shared by every proof of the solve); exit 0 proved, 4 verified, 1 not converged")
     return p
 
 
@@ -51,19 +58,21 @@ def run(args) -> int:
         raise ProblemError("--starts", "must be at least 1")
     if args.jobs < 1:
         raise ProblemError("--jobs", "must be at least 1")
+    budget = prove_time(args)
     from ..synth import solve
 
     problem = _override_objective(pb.load(args.problem), args)
-    sol = solve(problem, starts=args.starts, seed=args.seed, jobs=args.jobs, progress=_progress(args.quiet))
+    sol = solve(problem, starts=args.starts, seed=args.seed, jobs=args.jobs, progress=_progress(args.quiet),
+                prove_time=budget)
     data = solution_dict(problem, sol, args.starts, args.seed)
     if sol.ok:
         Path(args.output).write_text(dumps(data) + "\n", encoding="utf-8")
     if args.json:
         print(dumps(data))
-        return 0 if sol.ok else 1
+        return EXIT[sol.status]
     if sol.ok:
         d = sol.design
-        print(f"certified design for {problem.name} -> {args.output}")
+        print(f"{sol.status} design for {problem.name} -> {args.output}")
         print(f"  G(s) = {d.controller.describe()}")
         print(f"  F(s) = {d.prefilter.describe()}")
         print(f"  objective {problem.objective.minimize} = {data['objective']['value']:.6g}; "
@@ -75,17 +84,20 @@ def run(args) -> int:
                   f"{sol.resolved['relative_degree_before']})")
         if sol.degenerate:
             print(f"  degenerate: at the search-box edge: {', '.join(sol.degenerate)}")
+        if sol.refuted:
+            print(f"  the interval proof refuted {sol.refuted} earlier designs; their counterexamples joined the "
+                  "exchange loop")
         if sol.changes and problem.objective.minimize == "nearest_reference":
             print("  changes to the reference:")
             for c in sol.changes:
                 print(f"    {c['variable']:<28} {c['reference']:>10.4g} -> {c['design']:<10.4g} "
                       f"({c['log_change']:+.3f})")
         t = sol.timings
-        print(f"  time: setup {t['setup']:.2f} s, search {t['search']:.2f} s, certify {t.get('certify', 0):.2f} s, "
-              f"total {t['total']:.2f} s")
+        print(f"  time: setup {t['setup']:.2f} s, search {t['search']:.2f} s, certify {t['certify']:.2f} s, "
+              f"prove {t['prove']:.2f} s, total {t['total']:.2f} s")
         print(format_report(sol.report))
-        return 0
-    print(f"{sol.status}: no certified design for {problem.name}")
+        return EXIT[sol.status]
+    print(f"{sol.describe()}: no design for {problem.name}")
     for note in sol.report.notes if sol.report is not None else []:
         print(f"  certificate: {note}")
     for b in sol.binding:
@@ -94,4 +106,4 @@ def run(args) -> int:
             continue
         params = ", ".join(f"{k}={v:.3g}" for k, v in b["parameters"].items())
         print(f"  binding: {b['spec']} at {b['plant']} ({params}), {b['frequency']:.4g} rad/s, excess {b['excess']:.3g}")
-    return 1
+    return EXIT[sol.status]

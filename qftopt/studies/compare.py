@@ -1,4 +1,7 @@
-"""Two designs side by side on the same check family: the certificate and the metrics of each (``qftopt compare``)."""
+"""Two designs side by side on the same check family: the sampled check and the metrics of each (``qftopt compare``).
+
+The status is the sampled check's ("verified" or "violated"): ``qftopt check`` proves a design.
+"""
 
 from __future__ import annotations
 
@@ -17,7 +20,7 @@ def compare(problem: Problem, designs: list[Design]) -> dict:
     for d in designs:
         report = certify(problem, d, family=family)
         out.append({"name": d.name, "controller": d.controller.describe(), "prefilter": d.prefilter.describe(),
-                    "certified": report.ok, "stable": report.stable,
+                    "status": report.status, "stable": report.stable,
                     "max_closed_loop_real_part": report.max_closed_loop_real_part,
                     "specs": [{"name": r.name, "kind": r.kind, "worst": r.worst, "bound": r.bound,
                                "margin_db": r.margin_db, "ok": r.ok} for r in report.specs],
@@ -45,6 +48,6 @@ def format_comparison(cmp: dict) -> str:
                  "{:.3g} - {:.3g}".format(*b["crossover_range"])))
     rows.append(("peak |G H/(1+L)| dB", f"{a['noise_peak_db']:.2f}", f"{b['noise_peak_db']:.2f}"))
     rows.append(("closed loops", "stable" if a["stable"] else "UNSTABLE", "stable" if b["stable"] else "UNSTABLE"))
-    rows.append(("certified", "yes" if a["certified"] else "no", "yes" if b["certified"] else "no"))
+    rows.append(("status (sampled check)", a["status"], b["status"]))
     widths = [max(len(r[i]) for r in rows) for i in range(3)]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)

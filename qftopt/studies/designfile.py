@@ -25,7 +25,8 @@ def solution_dict(problem: Problem, sol: Solution, starts: int | None = None, se
     """
     runs = [{"start": r.start, "status": r.status, "objective": r.objective, "seconds": r.seconds,
              "rounds": [vars(x) for x in r.rounds]} for r in sol.starts]
-    out = {"problem": problem.name, "status": sol.status, "objective": {"minimize": problem.objective.minimize}}
+    out = {"problem": problem.name, "status": sol.status, "reason": sol.reason,
+           "objective": {"minimize": problem.objective.minimize}}
     if sol.design is not None:
         out.update(sol.design.to_dict())
         out["objective"]["value"] = sol.best.objective
@@ -36,7 +37,8 @@ def solution_dict(problem: Problem, sol: Solution, starts: int | None = None, se
                     "metrics": m, "degenerate": sol.degenerate, "resolved": sol.resolved, "changes": sol.changes})
     out["certificate"] = sol.report.to_dict() if sol.report is not None else None
     out["binding"] = sol.binding
-    out["solver"] = {"starts_requested": starts, "seed": seed, "timings": sol.timings, "starts": runs}
+    out["solver"] = {"starts_requested": starts, "seed": seed, "timings": sol.timings, "starts": runs,
+                     "refuted_by_the_proof": sol.refuted}
     return out
 
 

@@ -3,8 +3,9 @@
 The second objective is a spec's closed-loop function (``specs[i]``, an existing spec with a constant bound,
 or ``KIND:WMAX``, a new spec of that kind for w <= WMAX, e.g. ``disturbance:0.5`` for the load-force path
 |P_d/(1+L)| below 0.5 rad/s). Each point is a :mod:`qftopt.studies.sweep` point of ``specs[i].bound``: solved,
-certified, warm-started from its neighbour. Only certified points make the front; its x value is the
-certificate's worst value of that spec (at or below the bound), its y value the objective of the design.
+verified and proved within the budget, warm-started from its neighbour. Only points with a design (proved or
+verified) make the front, each with its status; its x value is the certificate's worst value of that spec (at
+or below the bound), its y value the objective of the design.
 """
 
 from __future__ import annotations
@@ -20,18 +21,19 @@ import numpy as np
 from ..errors import ProblemError
 from ..lti.design import Design
 from ..problem.model import SPEC_KINDS, Problem
+from .sweep import SOLVED
 
 MAGNITUDE_KINDS = tuple(k for k in SPEC_KINDS if k != "tracking")
 
 
 @dataclass(frozen=True)
 class Anchor:
-    """A design drawn on the front's axes: its objective, its value of the second objective, certified or not."""
+    """A design drawn on the front's axes: its objective, its value of the second objective, and its status."""
 
     name: str
     objective_db: float
     value: float
-    certified: bool  # against the problem's own specs (without the epsilon constraint)
+    status: str  # against the problem's own specs (without the epsilon constraint): proved, verified or violated
     note: str = ""
     reference: bool = False  # a design to compare with (its value also becomes a bound of the front)
 
@@ -110,10 +112,11 @@ def round_down(v: float, digits: int = 6) -> float:
 
 
 def front(rows: Sequence[dict], path: str, label: str, frequency: float | None) -> list[dict]:
-    """The certified rows as (bound, value, objective in dB) points, dominated ones marked."""
+    """The rows with a design (proved or verified) as (bound, value, objective in dB, status) points, dominated
+    ones marked."""
     col = "gain_hf_db" if frequency is not None else "k_hf_db"
-    pts = [{"bound": float(r[path]), "value": float(r[f"worst:{label}"]), "objective_db": float(r[col]), "row": r}
-           for r in rows if r["status"] == "certified"]
+    pts = [{"bound": float(r[path]), "value": float(r[f"worst:{label}"]), "objective_db": float(r[col]),
+            "status": r["status"], "row": r} for r in rows if r["status"] in SOLVED]
     for p in pts:
         p["dominated"] = any(q is not p and q["value"] <= p["value"] and q["objective_db"] <= p["objective_db"]
                              and (q["value"] < p["value"] or q["objective_db"] < p["objective_db"]) for q in pts)
@@ -122,29 +125,33 @@ def front(rows: Sequence[dict], path: str, label: str, frequency: float | None) 
 
 def plot(problem: Problem, label: str, frequency: float | None, rows: Sequence[dict], path: str,
          anchors: Sequence[Anchor], out: str | Path, unit: str = "") -> Path:
-    """The front (certified points), the failed bounds, and the anchor designs on the same axes."""
+    """The front (filled markers: proved; open: verified), the failed bounds, and the anchor designs on the same axes."""
     from . import plots
 
     fig, axes = plots.new_figure(1, 1, size=(8.5, 5.8))
     ax = axes[0][0]
     pts = sorted(front(rows, path, label, frequency), key=lambda p: p["value"])
     ax.plot([p["value"] for p in pts], [p["objective_db"] for p in pts], "o-", lw=2, ms=7, color="tab:blue",
-            label=f"qftopt, certified, with {label} <= bound ({len(pts)} points)")
+            label=f"qftopt, with {label} <= bound ({len(pts)} points)")
+    verified = [p for p in pts if p["status"] != "proved"]
+    if verified:
+        ax.plot([p["value"] for p in verified], [p["objective_db"] for p in verified], "o", ms=9, mfc="white",
+                color="tab:blue", label=f"verified, not proved ({len(verified)} points)")
     for p in pts:
         ax.annotate(f"{p['objective_db']:.1f}", (p["value"], p["objective_db"]), textcoords="offset points",
                     xytext=(5, 6), fontsize=8, color="tab:blue")
-    bad = [r for r in rows if r["status"] != "certified"]
+    bad = [r for r in rows if r["status"] not in SOLVED]
     if bad:
         y0 = min([p["objective_db"] for p in pts] + [a.objective_db for a in anchors], default=0.0)
         ax.plot([float(r[path]) for r in bad], [y0] * len(bad), "x", ms=10, mew=2, color="tab:gray",
-                label="bound with no certified design (" + ", ".join(sorted({r["status"] for r in bad})) + ")")
+                label="bound with no design (" + ", ".join(sorted({r["status"] for r in bad})) + ")")
     markers = iter(("*", "s", "D", "^", "v", "P"))
     colours = iter(("tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink"))
     for a in (a for a in anchors if a.reference):
         ax.axvline(a.value, color="0.5", ls=":", lw=1)
     for a in anchors:
         ax.plot([a.value], [a.objective_db], next(markers), ms=14, color=next(colours), linestyle="none",
-                label=f"{a.name}: {'certified' if a.certified else 'NOT certified'}{a.note}")
+                label=f"{a.name}: {a.status}{a.note}")
         ax.annotate(f"{a.objective_db:.1f}", (a.value, a.objective_db), textcoords="offset points", xytext=(7, -12),
                     fontsize=8)
     ax.set_xscale("log")

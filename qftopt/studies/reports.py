@@ -6,6 +6,8 @@ import json
 import math
 from typing import TYPE_CHECKING
 
+from ..verify.verdict import PROVED, VIOLATED, unresolved
+
 if TYPE_CHECKING:  # the certifier imports scipy.optimize; rendering a report does not need it
     from ..verify.sampled import Report
 
@@ -20,23 +22,65 @@ def _where(at: dict) -> str:
 
 
 def format_report(report: Report, title: str = "") -> str:
-    """A readable table: one row per spec, then the closed-loop stability line."""
+    """A readable table: one row per spec, the closed-loop stability line, the proof, then the status line
+    (:func:`summary`)."""
     lines = [title] if title else []
-    lines.append(f"{'spec':<22} {'worst':>10} {'bound':>8} {'margin dB':>10}  {'':<8} where")
+    lines.append(f"{'spec':<22} {'worst':>10} {'bound':>8} {'margin dB':>10}  {'status':<20} where")
     for r in report.specs:
-        status = "ok" if r.ok else "VIOLATED"
+        status = "VIOLATED" if not r.ok else r.status if r.proof != "unresolved" else f"verified, {_left(r.left)}"
         worst = f"{r.worst:+.3g} dB" if r.kind == "tracking" else _fmt(r.worst)
-        lines.append(f"{r.name:<22} {worst:>10} {_fmt(r.bound):>8} {r.margin_db:>10.3f}  {status:<8} {_where(r.at)}")
+        lines.append(f"{r.name:<22} {worst:>10} {_fmt(r.bound):>8} {r.margin_db:>10.3f}  {status:<20} {_where(r.at)}")
     stab = "all stable" if report.stable else f"{report.unstable_plants} UNSTABLE"
     maxre = report.max_closed_loop_real_part
     how = "argument principle" if math.isnan(maxre) else f"largest real part {maxre:.4g}"
     lines.append(f"closed loops: {stab} ({how}) "
                  f"over {report.n_plants} plants x {report.n_frequencies} frequencies, {report.seconds:.2f} s")
     lines.extend(line for line in [_box_and_poles(report)] if line)
+    lines.extend(line for line in [_proof(report)] if line)
     lines.extend(f"note: {n}" for n in report.notes)
-    lines.append("CERTIFIED" if report.ok else "NOT CERTIFIED: " + ", ".join(r.name for r in report.binding()) +
-                 ("" if report.stable else " (unstable closed loop)"))
+    lines.append(summary(report))
     return "\n".join(lines)
+
+
+def _left(fraction: float | None) -> str:
+    """The proof's unresolved fraction of box x band, for a table cell."""
+    return "proof open" if not fraction else f"{100 * fraction:.3g} % open"
+
+
+def _left_text(fraction: float) -> str:
+    """The proof's unresolved fraction in words (0: boxes are left only outside the check grid's frequencies)."""
+    return f"{100 * fraction:.3g} % of box x band left" if fraction else "boxes left outside the check band only"
+
+
+def _proof(report: Report) -> str:
+    """One line: the interval proof's outcome per spec and for stability, its boxes and time."""
+    p = report.proof
+    if p is None:
+        return ""
+    parts = [f"{o['name']} {o['status']}" + (f" ({_left_text(o['left'])})" if o["status"] == "unresolved" else "")
+             for o in [*p["specs"], p["stability"]]]
+    boxes = sum(o["boxes"] for o in [*p["specs"], p["stability"]])
+    return f"interval proof: {', '.join(parts)}; {boxes} boxes, {p['seconds']:.1f} s of {p['time_limit']:.3g} s"
+
+
+def summary(report: Report) -> str:
+    """One line: the status and what it rests on."""
+    status = report.status
+    if status == PROVED:
+        p = report.proof
+        return f"PROVED: every spec and closed-loop stability over the whole box and band (interval proof, {p['seconds']:.1f} s)"
+    if status == VIOLATED:
+        bad = [r.name for r in report.binding()] + ([] if report.stable else ["closed-loop stability"])
+        if not report.prefilter_stable:
+            bad.append("prefilter stability")
+        if not report.hf_gain_ok:
+            bad.append("max_hf_gain")
+        return "VIOLATED: " + ", ".join(dict.fromkeys(bad))
+    if report.proof is None:
+        return "VERIFIED (dense grid and box search); the interval proof did not run"
+    left = "; ".join(f"{name} {_left_text(f)}" for name, f in unresolved(report))
+    return (f"VERIFIED (dense grid and box search); not proved within {report.proof['time_limit']:.3g} s: "
+            f"{left or 'the proof did not close'}")
 
 
 def _box_and_poles(report: Report) -> str:

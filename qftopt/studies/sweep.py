@@ -1,11 +1,13 @@
-"""Parameter sweeps: one certified solve per point of a grid of problem variants, through an executor.
+"""Parameter sweeps: one solve (verified, and proved within a budget) per point of a grid of problem variants.
 
 A point is the problem with one or more fields replaced (:meth:`qftopt.problem.model.Problem.replace`, the
 same validation as a file). Points run through a ``concurrent.futures.Executor``: a local
 ``ProcessPoolExecutor``, or a Dask ``distributed.Client``'s executor (same interface, so the same code
-runs on a cluster). The first point runs alone; every later point starts from the certified design of
+runs on a cluster). The first point runs alone; every later point starts from the design (proved or verified) of
 its nearest solved neighbour on the grid (a warm start, first of its ``starts``), so the results can
-depend on the order in which points finish (``warm_start_from`` records which start was used).
+depend on the order in which points finish (``warm_start_from`` records which start was used). A point's
+status is that of its solve: ``proved``, ``verified`` (the proof's unresolved fraction per spec in the
+``left:`` columns) or ``not converged`` (with the reason and the binding specs).
 
 Rows go to a CSV as points finish. A rerun skips the points already in the file (by their values) and
 warm-starts from their stored designs. Failed points keep their status and binding spec, never an
@@ -33,11 +35,13 @@ from ..lti.design import Design
 from ..lti.tf import TF
 from ..problem.loader import from_dict
 from ..problem.model import Problem
+from ..verify.verdict import NOT_CONVERGED, PROVE_TIME, PROVED, VERIFIED
 
 FIXED = ("status", "objective", "k_hf_db", "relative_degree", "gain_hf_db", "high_frequency")
 TAIL = ("binding", "wall_s", "starts", "warm_start_from", "controller", "controller_num", "controller_den",
         "prefilter_num", "prefilter_den")
-DONE = ("certified", "infeasible", "not converged")  # statuses a rerun keeps; an "error" row is run again
+DONE = (PROVED, VERIFIED, NOT_CONVERGED)  # statuses a rerun keeps; an "error" row is run again
+SOLVED = (PROVED, VERIFIED)  # statuses of a point with a design
 
 
 @dataclass(frozen=True)
@@ -101,7 +105,7 @@ def variant(problem: Problem, assignments: Sequence[tuple[str, float]]) -> Probl
 
 def columns(problem: Problem, varies: Sequence[Vary]) -> list[str]:
     return ([v.path for v in varies] + list(FIXED) + [f"margin_db:{s.label}" for s in problem.specs]
-            + [f"worst:{s.label}" for s in problem.specs] + list(TAIL))
+            + [f"worst:{s.label}" for s in problem.specs] + [f"left:{s.label}" for s in problem.specs] + list(TAIL))
 
 
 def _describe_binding(binding: list[dict]) -> str:
@@ -115,17 +119,21 @@ def _describe_binding(binding: list[dict]) -> str:
 
 
 def solve_point(source: dict, path: str, assignments: tuple, starts: int, seed: int,
-                initial: Design | None, warm_from: int | None) -> dict:
-    """Solve and certify one point (runs in a worker); returns its CSV row, with ``_design`` when certified."""
+                initial: Design | None, warm_from: int | None, prove_time: float | None = PROVE_TIME) -> dict:
+    """Solve, verify and prove one point (runs in a worker); returns its CSV row, with ``_design`` when it has one.
+
+    ``left:SPEC``: the fraction of box x band the proof left unresolved (0 proved; empty when it did not run).
+    """
     from ..synth import solve
     from .metrics import design_metrics
 
     t0 = time.perf_counter()
     problem = variant(Problem(**{**from_dict(source).__dict__, "path": path}), assignments)
-    sol = solve(problem, starts=starts, seed=seed, jobs=1, initial=initial)
+    sol = solve(problem, starts=starts, seed=seed, jobs=1, initial=initial, prove_time=prove_time)
     row: dict = {p: v for p, v in assignments}
     row.update(status=sol.status, starts=starts, warm_start_from="" if warm_from is None else warm_from,
-               high_frequency=problem.high_frequency, binding=_describe_binding(sol.binding))
+               high_frequency=problem.high_frequency,
+               binding="; ".join(t for t in (sol.reason, _describe_binding(sol.binding)) if t))
     if sol.ok:
         d = sol.design
         m = design_metrics(problem, d, sol.family, problem.grid.check)
@@ -139,14 +147,15 @@ def solve_point(source: dict, path: str, assignments: tuple, starts: int, seed: 
         for r in sol.report.specs:
             row[f"margin_db:{r.name}"] = r.margin_db
             row[f"worst:{r.name}"] = r.worst
+            row[f"left:{r.name}"] = "" if r.left is None else r.left
         row["_design"] = d
     row["wall_s"] = time.perf_counter() - t0
     return row
 
 
 def design_of(row: dict) -> Design | None:
-    """The certified design stored in a CSV row, or None."""
-    if row.get("status") != "certified" or not row.get("controller_num"):
+    """The design (proved or verified) stored in a CSV row, or None."""
+    if row.get("status") not in SOLVED or not row.get("controller_num"):
         return None
     g = TF.from_coeffs(json.loads(row["controller_num"]), json.loads(row["controller_den"]))
     f = TF.from_coeffs(json.loads(row["prefilter_num"]), json.loads(row["prefilter_den"]))
@@ -204,7 +213,8 @@ def _executor(spec: str, jobs: int) -> tuple[Executor | None, int, Callable[[], 
 
 
 def run(problem: Problem, varies: Sequence[Vary], output: str | Path, starts: int = 2, seed: int = 0, jobs: int = 1,
-        executor: str = "local", progress: bool = True, initial: Design | None = None) -> list[dict]:
+        executor: str = "local", progress: bool = True, initial: Design | None = None,
+        prove_time: float | None = PROVE_TIME) -> list[dict]:
     """Solve every point of the grid of ``varies`` and write the CSV ``output``; returns its rows (grid order).
 
     Parameters
@@ -216,6 +226,7 @@ def run(problem: Problem, varies: Sequence[Vary], output: str | Path, starts: in
     executor : ``"local"`` or ``"dask://HOST:PORT"`` (a running Dask scheduler).
     progress : a progress bar on stderr.
     initial : the warm start of a point with no solved neighbour yet (e.g. a design of the base problem).
+    prove_time : seconds for the interval proof of each point's design (None or 0: no proof).
     """
     if starts < 1:
         raise ProblemError("starts", "must be at least 1")
@@ -265,7 +276,7 @@ def run(problem: Problem, varies: Sequence[Vary], output: str | Path, starts: in
     def submit(k: int):
         warm = nearest(k)
         args = (dict(problem.source), problem.path, tuple(zip((v.path for v in varies), points[k])), starts, seed,
-                designs.get(warm, initial), "initial" if warm is None and initial is not None else warm)
+                designs.get(warm, initial), "initial" if warm is None and initial is not None else warm, prove_time)
         return pool.submit(solve_point, *args) if pool is not None else _Done(solve_point, args)
 
     def record(k: int, fut) -> None:

@@ -3,7 +3,7 @@
 Each study changes one thing (the (26) bound, the prefilter's ``max_hf_gain``, the sensor lag, the moving
 mass range, the controller order) through :meth:`qftopt.problem.model.Problem.replace_fields`. ``store`` solves every
 variant (:func:`qftopt.studies.sweep.solve_point`, the sweep's own worker) and writes one JSON per variant into
-``docs/designs/studies/``: the design when certified, else the status and the binding specs. The notebook
+``docs/designs/studies/``: the design when it has one (proved or verified), else the status and the binding specs. The notebook
 ``02_tradeoffs.ipynb`` certifies the stored designs again instead of re-solving, unless asked to solve.
 
 Usage: ``python -m qftopt.studies.variants [--jobs 2] [--starts 2]`` (the studies, about 5 minutes on 2 cores) and
@@ -52,9 +52,9 @@ def variants() -> dict[str, dict]:
 
 
 def load(fields: dict, store: Path) -> tuple[dict, Design | None]:
-    """The stored result of a variant and its design (None unless certified)."""
+    """The stored result of a variant and its design (None when the solve returned none)."""
     data = json.loads((store / f"{key(fields)}.json").read_text(encoding="utf-8"))
-    if data["status"] != "certified":
+    if "controller" not in data:
         return data, None
     from ..lti import design as dz
 
@@ -92,13 +92,13 @@ def load_front(store: Path) -> list[tuple[float, Design | None, str, str]]:
     out = []
     for f in sorted(store.glob("front_*.json"), key=lambda p: int(p.stem.split("_")[1])):
         data = json.loads(f.read_text(encoding="utf-8"))
-        out.append((data["eps"], dz.load(f) if data["status"] == "certified" else None, data["status"],
+        out.append((data["eps"], dz.load(f) if "controller" in data else None, data["status"],
                     data["binding"]))
     return sorted(out, key=lambda t: t[0])
 
 
 def solve_variant(problem: Problem, fields: dict, starts: int = STARTS, seed: int = SEED) -> dict:
-    """Solve and certify one variant; the stored JSON's content."""
+    """Solve, verify and prove one variant; the stored JSON's content."""
     return _solve(dict(problem.source), problem.path, fields, starts, seed)
 
 

@@ -91,7 +91,7 @@ def resolve(problem: Problem, layout: Layout, screen: Screen, family: PlantFamil
         res = exchange.run(reduced, small, screen, x0, start=r.start, progress=progress)
     finally:
         screen.truncate(size)
-    if res.status != "certified":
+    if res.status != "screened":
         return None
     xs = res.x[: small.size]
     design = Design(small.controller.to_tf(xs), small.prefilter.to_tf(xs),

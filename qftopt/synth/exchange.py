@@ -12,14 +12,16 @@ an unstable loop is never accepted: its critical frequencies (the minimum of
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..problem.model import Problem
+from ..qft.family import PlantFamily
 from . import nlp, nyquist, spreadmode
-from .frequencies import stage_frequencies, working_frequencies
+from .frequencies import stage_frequencies, subset, working_frequencies
 from .screen import RowWorst, Screen, block_data
 from .structure import Layout
 
@@ -52,12 +54,15 @@ class Round:
 @dataclass
 class StartResult:
     start: int
-    status: str  # "certified" (by the screen), "infeasible" or "not converged"
+    status: str  # "screened" (the dense screen and the box search find no violation), "locally infeasible"
+    # (IPOPT's Infeasible_Problem_Detected: a local verdict) or "not converged"
     x: np.ndarray
     objective: float
     rounds: list[Round] = field(default_factory=list)
     binding: list[dict] = field(default_factory=list)  # spec, plant row, frequency, excess
     seconds: float = 0.0
+    working_set: WorkingSet | None = None  # the loop's last working set, to resume it (:func:`resume`)
+    added: PlantFamily | None = None  # the plants the loop appended to the screen, in their row order
 
 
 class WorkingSet:
@@ -186,16 +191,28 @@ def _working_rows(ws: WorkingSet, screen: Screen) -> np.ndarray:
 
 
 def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start: int = 0,
-        x_ref: np.ndarray | None = None, progress=None) -> StartResult:
-    """The exchange loop from ``x0`` until the screen finds no violation and no unstable loop."""
+        x_ref: np.ndarray | None = None, progress=None, working_set: WorkingSet | None = None) -> StartResult:
+    """The exchange loop from ``x0`` until the screen finds no violation and no unstable loop.
+
+    ``working_set``: the pairs to begin with (:func:`resume`), instead of :func:`initial_working_set`'s.
+    """
     t_start = time.perf_counter()
+    size = screen.family.size
     obj = problem.objective
     crossing_rule = nyquist_applies(screen, layout)
-    ws = initial_working_set(problem, screen, layout, x0, crossing_rule)
     spread_k = spreadmode.spread_index(problem)
     fixed = None if spread_k is None else slice(layout.prefilter.offset, layout.size)  # no constraint has F
-    if spread_k is not None:
-        spreadmode.initial_pairs(problem, screen, layout, x0[: layout.size], spread_k, ws.spread)
+    ws = working_set
+    if ws is None:
+        ws = initial_working_set(problem, screen, layout, x0, crossing_rule)
+        if spread_k is not None:
+            spreadmode.initial_pairs(problem, screen, layout, x0[: layout.size], spread_k, ws.spread)
+
+    def result(status: str, binding: list[dict]) -> StartResult:
+        added = subset(screen.family, np.arange(size, screen.family.size))
+        return StartResult(start, status, x, nres.objective if nres else np.inf, rounds, binding,
+                           time.perf_counter() - t_start, ws, added)
+
     fit_failure = None
     rounds: list[Round] = []
     x = np.asarray(x0, dtype=float)
@@ -252,7 +269,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
                              f"{fitted.margin:.3g}), tracking screened")
             box_added = _add_box_violators(problem, screen, layout, xd, ws)
             if not box_added:
-                return StartResult(start, "certified", x, nres.objective, rounds, [], time.perf_counter() - t_start)
+                return result("screened", [])
             added += box_added
             if progress:
                 progress(f"start {start} round {index}: the grid passes; the box search adds {box_added} plants "
@@ -271,11 +288,39 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
             if x_stable is None or trust < TRUST / 8:
                 break
             x = x_stable
-    status = "infeasible" if nres is not None and nres.status == "Infeasible_Problem_Detected" else "not converged"
+    infeasible = nres is not None and nres.status == "Infeasible_Problem_Detected"
     # the last round's screen already belongs to the final x
     binding = ([] if fit_failure is None else [fit_failure]) + _binding(problem, screen, excess, maxre)
-    return StartResult(start, status, x, nres.objective if nres else np.inf, rounds, binding,
-                       time.perf_counter() - t_start)
+    return result("locally infeasible" if infeasible else "not converged", binding)
+
+
+def resume(problem: Problem, layout: Layout, screen: Screen, r: StartResult, points: list[tuple[int | None, object]],
+           x_ref: np.ndarray | None = None, progress=None) -> StartResult:
+    """Continue the exchange loop of ``r`` from its design and working set, with ``points`` added: pairs (spec index,
+    :class:`qftopt.verify.boxsearch.BoxPoint`), e.g. the counterexamples of the interval proof (the exchange method
+    with an exact separation oracle). A spec index None is an unstable closed loop: the point's plant joins the
+    screen, and the working set of every stability and sensitivity spec at the point's frequency.
+
+    The screen is left as it was; the result's ``added`` holds ``r``'s plants, then the points', then the new loop's.
+    """
+    from ..verify.boxsearch import family_of
+
+    size = screen.family.size
+    ws = copy.deepcopy(r.working_set)
+    try:
+        screen.add_plants(r.added)
+        rows = screen.add_plants(family_of(problem, [p for _, p in points]))
+        for (k, p), row in zip(points, rows):
+            ks = [k] if k is not None else [i for i, s in enumerate(problem.specs) if s.kind in ("stability", "sensitivity")]
+            for i in ks:
+                ws.add(i, [row], [max(p.frequency, float(screen.w[0]))])  # a real pole has frequency 0
+        out = run(problem, layout, screen, r.x, start=r.start, x_ref=x_ref, progress=progress, working_set=ws)
+        out.added = subset(screen.family, np.arange(size, screen.family.size))
+    finally:
+        screen.truncate(size)
+    out.rounds = r.rounds + out.rounds
+    out.seconds += r.seconds
+    return out
 
 
 def _add_worst(ws: WorkingSet, k: int, e: RowWorst, w: np.ndarray) -> int:

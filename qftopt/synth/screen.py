@@ -143,7 +143,7 @@ class Screen:
         Only points with log|L|^2 above the lowest limit can fail; the others get -inf.
         """
         GH = layout.controller.evaluate(x, 1j * self.w) * self.H
-        g_phase = layout.controller.phase(x, self.w) + np.pi  # per frequency, not per point
+        g_phase = np.broadcast_to(layout.controller.phase(x, self.w) + np.pi, self.w.shape)  # per frequency (a constant G: 0)
         mx, arg = np.empty(self.family.size), np.empty(self.family.size, dtype=int)
         for start in range(0, self.family.size, CHUNK):  # blocks of rows stay in cache
             sl = slice(start, start + CHUNK)

@@ -1,10 +1,13 @@
-"""Problem -> Design: multi-start exchange loops, the best screened design, independent certification.
+"""Problem -> Design: multi-start exchange loops, the best screened design, independent verification and proof.
 
 The chain, in the spirit of cvxpy's reductions: the problem's structures
 become an NLP layout (:mod:`.structure`), the family and specs become
 working-set data (:mod:`.screen`), IPOPT solves (:mod:`.nlp`) inside the
 exchange loop (:mod:`.exchange`), and the NLP vector maps back to a
-:class:`qftopt.lti.design.Design`, which :func:`qftopt.verify.sampled.certify` must pass.
+:class:`qftopt.lti.design.Design`, which :func:`qftopt.verify.sampled.certify` must pass. The interval
+proof (:mod:`qftopt.verify.rigorous`) then runs on it within a budget: a counterexample it finds joins the
+working set and the exchange loop goes on (an exact separation oracle), so the design returned is proved,
+or verified with the proof's unresolved fractions.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from ..errors import ProblemError
 from ..lti.design import Design
 from ..problem.model import Problem
 from ..qft import family as fam
+from ..verify import verdict
 from ..verify.sampled import Report, certify
 from . import degenerate, exchange, parallel
 from .frequencies import spec_edges
@@ -29,8 +33,11 @@ from .structure import Layout
 
 @dataclass
 class Solution:
-    status: str  # "certified", "infeasible" or "not converged"
-    design: Design | None  # None unless certified
+    """What :func:`solve` returns. ``status`` is "proved", "verified" (:mod:`qftopt.verify.verdict`) or "not
+    converged"; never "infeasible", which would need a proof that no controller of the structure exists."""
+
+    status: str
+    design: Design | None  # None unless proved or verified
     report: Report | None  # the certificate of the returned design, or of the best failed candidate
     starts: list[exchange.StartResult]
     timings: dict[str, float]
@@ -41,13 +48,24 @@ class Solution:
     family: fam.PlantFamily | None = None  # the check family the design was certified on
     resolved: dict = field(default_factory=dict)  # corners removed from the box edge, and the objective before
     responses: object = None  # qftopt.qft.dense.Responses of ``family`` on the check grid (kept for the metrics)
+    reason: str = ""  # why not converged, e.g. "locally infeasible from 4 starts"
+    refuted: int = 0  # designs that passed the sampled check and that the interval proof refuted
 
     @property
     def ok(self) -> bool:
-        return self.status == "certified"
+        """A design is returned: proved, or verified (nothing violated, not everything proved)."""
+        return self.status in (verdict.PROVED, verdict.VERIFIED)
+
+    def describe(self) -> str:
+        """The status with its reason, e.g. ``not converged (locally infeasible from 4 starts)``."""
+        return f"{self.status} ({self.reason})" if self.reason else self.status
 
 
 RESOLVE_TOLERANCE = 0.01  # natural-log units of the objective (0.09 dB of a gain)
+MAX_REFUTATIONS = 8  # proofs that refute a design of one start, each answered by a round of the exchange loop
+MIN_PROVE = 0.5  # s: no proof with less budget left
+
+
 def _run_start(s: dict, i: int) -> exchange.StartResult:
     """Start ``i`` of the state ``s`` (problem, layout, screen, x0, x_ref, progress), in-process or in a worker."""
     size = s["screen"].family.size
@@ -59,17 +77,21 @@ def _run_start(s: dict, i: int) -> exchange.StartResult:
 
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progress=None,
-          initial: Design | None = None) -> Solution:
-    """Synthesise a controller and prefilter for ``problem``.
+          initial: Design | None = None, prove_time: float | None = verdict.PROVE_TIME) -> Solution:
+    """Synthesise a controller and prefilter for ``problem``, verify it and prove it.
 
     Parameters
     ----------
     starts : number of initial designs (the reference first, when its structure matches).
-    seed : seed of the random starts; the result is deterministic for a given seed.
+    seed : seed of the random starts; the result is deterministic for a given seed (and a proof budget that
+        does not run out).
     jobs : worker processes for the starts (the machine has 2 cores).
     progress : callable(str) for progress lines.
     initial : a design to start from first (a warm start, e.g. a neighbouring problem's design); ignored
         when its structure differs from the problem's.
+    prove_time : seconds for the interval proof of the design that passes the sampled check (None or 0: no
+        proof, the result is at best "verified"). A violation the proof finds joins the exchange loop's working
+        set, and the loop goes on; the budget is shared by every proof of the solve.
     """
     t0 = time.perf_counter()
     layout = Layout.of(problem.controller, problem.prefilter)
@@ -88,7 +110,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         why = f"none of {stage.shapes} shapes of the controller structure has a stable nominal loop that clears the QFT bounds"
         binding = [{"spec": label, "plant": "nominal", "parameters": {}, "frequency": float("nan"),
                     "excess": float("nan"), "reason": why} for label in stage.binding or ["global stage"]]
-        return Solution("not converged", None, None, [], {"setup": t_setup, "total": t_setup}, binding=binding)
+        return Solution(verdict.NOT_CONVERGED, None, None, [], {"setup": t_setup, "total": t_setup}, binding=binding)
     if progress:
         progress(f"{family.size} plants x {len(problem.grid.check)} check frequencies, "
                  f"{layout.size} variables, {len(x0)} starts ({t_setup:.2f} s setup)")
@@ -97,51 +119,134 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         state["progress"] = None  # a spawned worker cannot take this callback; the parent still reports
     results = parallel.pmap(_run_start, state, len(x0), jobs)
     t_search = time.perf_counter() - t0 - t_setup
-    timings = {"setup": t_setup, "search": t_search}
+    timings = {"setup": t_setup, "search": t_search, "certify": 0.0, "prove": 0.0}
     # with hf_gain, a corner at the box's top edge lowers k_hf without a better loop: such candidates
     # (resolved below) come after the others
     edge_first = problem.objective.minimize == "hf_gain"
-    candidates = sorted((r for r in results if r.status == "certified"),
+    candidates = sorted((r for r in results if r.status == "screened"),
                         key=lambda r: (edge_first and degenerate.has_top_edge(layout, r.x), r.objective, r.start))
-    report = None
+    report, binding, refuted = None, [], 0
     store = screen.check_grid(np.asarray(problem.grid.check, dtype=float), family.size)  # no plant evaluated twice
+    budget = {"left": float(prove_time or 0.0)}
     for r in candidates:
         design = _design(problem, layout, r)
         t1 = time.perf_counter()
         report = certify(problem, design, family=family, store=store)
-        timings["certify"] = timings.get("certify", 0.0) + time.perf_counter() - t1
-        if report.ok:
-            spread_note(problem, design, store, report)
-            sol = Solution("certified", design, report, results, timings,
-                           degenerate=layout.at_box_edge(r.x[: layout.size]), best=r,
-                           changes=[] if ref_point is None else layout.changes(r.x[: layout.size], ref_point),
-                           family=family, responses=store)
-            if problem.objective.minimize != "nearest_reference":
-                t1 = time.perf_counter()
-                _resolve_degenerate(problem, layout, screen, sol, progress)
-                timings["degenerate"] = time.perf_counter() - t1
+        timings["certify"] += time.perf_counter() - t1
+        if not report.ok:
+            binding = _report_binding(report)
+            if progress:
+                progress(f"start {r.start}: the screen passed but the sampled certificate failed; trying the next")
+            continue
+        spread_note(problem, design, store, report)
+        sol = Solution(verdict.VERIFIED, design, report, results, timings,
+                       degenerate=layout.at_box_edge(r.x[: layout.size]), best=r,
+                       changes=[] if ref_point is None else layout.changes(r.x[: layout.size], ref_point),
+                       family=family, responses=store)
+        work = (problem, layout)
+        if problem.objective.minimize != "nearest_reference":
+            t1 = time.perf_counter()
+            work = _resolve_degenerate(problem, layout, screen, sol, progress)
+            timings["degenerate"] = time.perf_counter() - t1
+        stands = _prove(*work, screen, sol, budget, x_ref, progress)
+        refuted += sol.refuted
+        if stands:
+            sol.refuted = refuted
             timings["total"] = time.perf_counter() - t0
             return sol
-        if progress:
-            progress(f"start {r.start}: the screen passed but the certificate failed; trying the next")
+        binding, report = sol.binding, sol.report
     timings["total"] = time.perf_counter() - t0
     failed = min(results, key=lambda r: (r.binding[0]["excess"] if r.binding else np.inf))
-    status = "infeasible" if all(r.status == "infeasible" for r in results) else "not converged"
-    return Solution(status, None, report, results, timings, binding=failed.binding)
+    infeasible = sum(r.status == "locally infeasible" for r in results)
+    reason = f"locally infeasible from {infeasible} starts" if infeasible == len(results) else ""
+    if refuted:
+        reason = f"the interval proof refuted {refuted} designs that passed the sampled check"
+    return Solution(verdict.NOT_CONVERGED, None, report, results, timings, binding=binding or failed.binding,
+                    reason=reason, refuted=refuted)
 
 
-def _resolve_degenerate(problem: Problem, layout: Layout, screen: Screen, sol: Solution, progress) -> None:
-    """Replace a certified design that has corners at the box's top edge by the certified design of the
+def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budget: dict, x_ref, progress) -> bool:
+    """Prove ``sol``'s design (verified by the sampled check) within ``budget["left"]`` seconds. A violation the
+    proof finds joins the start's working set and its exchange loop goes on (:func:`.exchange.resume`), up to
+    MAX_REFUTATIONS times; True if the design that results stands (proved, or verified with the proof's
+    unresolved fractions), False if a refutation could not be answered (``sol.binding`` says why)."""
+    timings = sol.timings
+    for _ in range(MAX_REFUTATIONS):
+        if budget["left"] < MIN_PROVE:
+            if budget["left"] > 0 or sol.refuted:
+                sol.report.notes.append("the interval proof did not run on this design: its budget was spent on "
+                                        f"refuting {sol.refuted} earlier designs")
+            sol.status = sol.report.status
+            return True
+        if progress:
+            progress(f"proving the design over the whole box and band (budget {budget['left']:.0f} s)")
+        t1 = time.perf_counter()
+        found = verdict.prove(problem, sol.design, sol.report, budget["left"], progress=progress is not None)
+        spent = time.perf_counter() - t1
+        timings["prove"] += spent
+        budget["left"] -= spent
+        if not found:
+            sol.status = sol.report.status
+            return True
+        sol.refuted += 1
+        sol.binding = _report_binding(sol.report)
+        if progress:
+            for b in sol.binding:
+                progress(f"the interval proof refutes the design: {_where(b)}; the point joins the working set")
+        t1 = time.perf_counter()
+        r = exchange.resume(problem, layout, screen, sol.best, found, x_ref, progress)
+        timings["search"] += time.perf_counter() - t1
+        if r.status != "screened":
+            sol.binding = r.binding or sol.binding
+            return False
+        design = _design(problem, layout, r)
+        t1 = time.perf_counter()
+        report = certify(problem, design, family=sol.family, store=sol.responses)
+        timings["certify"] += time.perf_counter() - t1
+        if not report.ok:
+            sol.binding, sol.report = _report_binding(report), report
+            return False
+        spread_note(problem, design, sol.responses, report)
+        sol.design, sol.report, sol.best = design, report, r
+        sol.degenerate = layout.at_box_edge(r.x[: layout.size])
+        if sol.changes and x_ref is not None:
+            sol.changes = layout.changes(r.x[: layout.size], x_ref)
+    return False
+
+
+def _report_binding(report: Report) -> list[dict]:
+    """The failed specs of a certificate as binding entries (spec, plant, parameters, frequency, excess)."""
+    out = [{"spec": r.name, "plant": r.at["plant"], "parameters": r.at["parameters"],
+            "frequency": r.at["frequency"], "excess": r.worst - r.bound if r.kind == "tracking" else
+            r.worst / r.bound - 1} for r in report.binding()]
+    if not report.stable:
+        out.append({"spec": "closed-loop stability", "plant": "", "parameters": {}, "frequency": float("nan"),
+                    "excess": float(report.max_closed_loop_real_part), "reason": "; ".join(report.notes)
+                    or f"{report.unstable_plants} plants with a closed-loop pole right of -min_decay"})
+    return out
+
+
+def _where(b: dict) -> str:
+    if "reason" in b:
+        return f"{b['spec']}: {b['reason']}"
+    params = ", ".join(f"{k}={v:.4g}" for k, v in b["parameters"].items())
+    return f"{b['spec']} at {b['plant']} ({params}), {b['frequency']:.5g} rad/s, excess {b['excess']:.3g}"
+
+
+def _resolve_degenerate(problem: Problem, layout: Layout, screen: Screen, sol: Solution,
+                        progress) -> tuple[Problem, Layout]:
+    """Replace a verified design that has corners at the box's top edge by the verified design of the
     structure without them (:mod:`.degenerate`), unless that is more than RESOLVE_TOLERANCE worse
-    (gain_at, noise_effort: comparable objectives) or not certified; k_hf is then at the effective
-    relative degree. For hf_gain the reduced design is always taken when it certifies: an edge zero
-    lowers k_hf by the edge frequency, which is not a better design."""
+    (gain_at, noise_effort: comparable objectives) or not verified; k_hf is then at the effective
+    relative degree. For hf_gain the reduced design is always taken when it verifies: an edge zero
+    lowers k_hf by the edge frequency, which is not a better design. Returns the problem and layout of the
+    design kept."""
     got = degenerate.resolve(problem, layout, screen, sol.family, sol.best, progress, store=sol.responses)
     if got is None:
-        return
+        return problem, layout
     comparable = problem.objective.minimize != "hf_gain"
     if comparable and got.result.objective > sol.best.objective + RESOLVE_TOLERANCE:
-        return
+        return problem, layout
     sol.resolved = {"removed": got.removed, "objective_before": float(sol.best.objective),
                     "relative_degree_before": int(sol.design.controller.relative_degree),
                     "structure": {"controller": dataclasses.asdict(got.problem.controller),
@@ -149,6 +254,7 @@ def _resolve_degenerate(problem: Problem, layout: Layout, screen: Screen, sol: S
     sol.design, sol.report, sol.best = got.design, got.report, got.result
     spread_note(problem, got.design, sol.responses, got.report)
     sol.degenerate = got.layout.at_box_edge(got.result.x[: got.layout.size])
+    return got.problem, got.layout
 
 
 def spread_note(problem: Problem, design: Design, store, report: Report) -> None:

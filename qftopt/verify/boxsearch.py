@@ -277,6 +277,20 @@ def box_worst(problem: Problem, design, family: PlantFamily | None = None, frequ
     return [[p for p in points if p.excess > threshold] for points in found.maxima]
 
 
+def climb(problem: Problem, responses: Responses, k: int, model: int, parameters: Mapping[str, float],
+          frequency: float) -> tuple[float, BoxPoint]:
+    """From a point of the box (e.g. a counterexample of the interval proof): spec ``k``'s excess there, and the
+    local maximum that one search from it reaches, over the model's box and the spec's band within the check
+    grid's range widened to the point's frequency (rad/s)."""
+    spec, b, w = problem.specs[k], _Box.of(problem, model), problem.grid.check
+    lo = max(spec.min_frequency, min(frequency, w[0]))
+    hi = min(spec.max_frequency, max(frequency, w[-1]))
+    z0 = np.append(b.coords({n: np.array([v]) for n, v in parameters.items()}, 1)[0], np.log(frequency))
+    with np.errstate(all="ignore"):
+        start = _excess_at(problem, spec, b, responses, z0[None], lo, hi, clip=False)[0]
+    return float(start), _maximise(problem, spec, b, responses, z0, lo, hi)
+
+
 def join(problem: Problem, parts: Sequence[PlantFamily]) -> PlantFamily:
     """The plants of several families, in order (its nominal row is the first)."""
     return points_family(problem, np.concatenate([f.model for f in parts] + [np.zeros(0, int)]),
@@ -312,35 +326,11 @@ def _neighbours(problem: Problem, boxes: Sequence[_Box], family: PlantFamily) ->
 
 def _local_starts(b: _Box, near: tuple[np.ndarray, ...], grid: Scan, k: int, spec: Spec, lo: float,
                   hi: float) -> tuple[list[tuple[np.ndarray, int | None]], int]:
-    """The starts of spec ``k`` on model ``b`` from the grid (:mod:`qftopt.verify.starts`), as (z (m, dim + 1),
-    the coordinate held on its face or None), and the number of local maxima left without a search."""
+    """The starts of spec ``k`` on model ``b`` from the grid (:func:`qftopt.verify.starts.grid_starts`)."""
     rows, u, nb = near
-    values, cols = grid.max[k, rows], grid.arg[k, rows]
-    lw = np.log(grid.w)
-    out, seen, skipped = [], set(), 0
-
-    def add(sel: np.ndarray, nbs: np.ndarray, q_of: np.ndarray, cap: int, fixed: int | None, t=None) -> None:
-        nonlocal skipped
-        r, q = st.local_maxima(values[sel][:, q_of], nbs)
-        r, q = sel[r], q_of[q]
-        new = [i for i in range(r.size) if (r[i], q[i], fixed) not in seen and (r[i], q[i], None) not in seen]
-        skipped += max(0, len(new) - cap)
-        new = np.array(new[:cap], dtype=int)
-        r, q = r[new], q[new]
-        seen.update(zip(r.tolist(), q.tolist(), [fixed] * r.size))
-        z_t = lw[cols[r, q]] if t is None else np.full(r.size, t)
-        out.append((np.column_stack([u[r], z_t]), fixed))
-
-    every, all_q = np.arange(rows.size), np.arange(grid.regions.size)
-    add(every, nb, all_q, MAX_STARTS, None)
-    for i in range(b.dim):
-        for side in (0.0, 1.0):
-            on = np.nonzero(u[:, i] == side)[0]
-            add(on, st.on_face(nb, on), all_q, FACE_STARTS, i)
-    for edge, f in zip(st.band_columns(spec, grid.w), (lo, hi)):
-        q = int(np.searchsorted(grid.regions, edge, side="right")) - 1  # the edge's own region
-        add(every, nb, np.array([q]), FACE_STARTS, b.dim, np.log(f))
-    return out, skipped
+    edges = list(zip(st.band_columns(spec, grid.w), (lo, hi)))
+    return st.grid_starts(u, nb, grid.max[k, rows], grid.arg[k, rows], grid.w, grid.regions, edges,
+                          MAX_STARTS, FACE_STARTS)
 
 
 def _maximise(problem: Problem, spec: Spec, b: _Box, responses: Responses, z0: np.ndarray,
@@ -355,10 +345,7 @@ def _maximise(problem: Problem, spec: Spec, b: _Box, responses: Responses, z0: n
     free = np.nonzero(ub > lb)[0]
     n = free.size
 
-    def excess_at(z: np.ndarray) -> np.ndarray:  # (m, dim + 1) -> (m,)
-        wz = np.clip(np.exp(z[:, -1]), lo, hi)  # exp(ln lo) may round below lo, out of the band
-        loop = pair_loop(b.family(problem, z[:, :-1]), responses, wz, spec.kind == "disturbance")
-        return np.clip(excess(spec, loop, wz, problem.constants), -HUGE, HUGE)
+    excess_at = lambda z: _excess_at(problem, spec, b, responses, z, lo, hi)  # (m, dim + 1) -> (m,)
 
     def full(y: np.ndarray) -> np.ndarray:  # the free coordinates -> the whole point
         z = z0.copy()
@@ -385,6 +372,16 @@ def _maximise(problem: Problem, spec: Spec, b: _Box, responses: Responses, z0: n
             z, v = full(res.x), -float(res.fun)
     params = {k: float(a[0]) for k, a in b.values(z[None, :-1]).items()}
     return BoxPoint(b.model, params, float(np.clip(np.exp(z[-1]), lo, hi)), v)
+
+
+def _excess_at(problem: Problem, spec: Spec, b: _Box, responses: Responses, z: np.ndarray, lo: float, hi: float,
+               clip: bool = True) -> np.ndarray:
+    """The excess at points z (m, dim + 1) of (u, ln w), with w held in [lo, hi]; clipped to +-HUGE (``clip``) so
+    that a search's arithmetic stays finite."""
+    wz = np.clip(np.exp(z[:, -1]), lo, hi)  # exp(ln lo) may round below lo, out of the band
+    loop = pair_loop(b.family(problem, z[:, :-1]), responses, wz, spec.kind == "disturbance")
+    v = excess(spec, loop, wz, problem.constants)
+    return np.clip(v, -HUGE, HUGE) if clip else v
 
 
 def _distinct(points: Sequence[BoxPoint], frequency: bool = True) -> list[BoxPoint]:

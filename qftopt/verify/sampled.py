@@ -3,7 +3,7 @@
 The certifier shares the formulas (expression trees, :mod:`qftopt.qft.specs`) with the NLP but nothing of
 its working set. It evaluates every plant of the check family at every check frequency, refines the
 worst points between grid frequencies, and then searches the parameter box between the grid's plants
-(:mod:`qftopt.verify.boxsearch`): a design is certified only if the worst point of the box holds. It takes the
+(:mod:`qftopt.verify.boxsearch`): a design passes only if the worst point of the box holds. It takes the
 closed-loop poles of every grid plant and of every plant that the box search returns, and a closed
 loop counts as stable only if every pole has real part <= -``problem.grid.min_decay``.
 """
@@ -51,10 +51,23 @@ class SpecResult:
     grid_at: dict
     box_worst: float | None = None  # over the parameter box; None when the box search is off
     box_at: dict | None = None
+    proof: str | None = None  # the interval proof's outcome ("proved", "unresolved", "violated"); None: not run
+    left: float | None = None  # the fraction of box x band the proof left unresolved
+
+    @property
+    def status(self) -> str:
+        """"violated", "proved" (by the interval proof) or "verified" (sampled only, or the proof not closed)."""
+        return "violated" if not self.ok else "proved" if self.proof == "proved" else "verified"
 
 
 @dataclass
 class Report:
+    """The certificate of a design: the sampled check, and the interval proof when it ran (:mod:`.verdict`).
+
+    ``ok``: nothing violated (every spec, the closed loops, the prefilter's poles, max_hf_gain), by the sampled check
+    and by the proof; ``status`` says how far that is established.
+    """
+
     ok: bool
     stable: bool  # every closed-loop pole (grid plants and box-search plants) has real part <= -min_decay
     max_closed_loop_real_part: float
@@ -68,10 +81,24 @@ class Report:
     notes: list[str] = field(default_factory=list)
     min_decay: float = 0.0  # rad/s
     slowest_pole: dict | None = None  # {"real", "imag", "plant", "parameters"}: the pole of largest real part
-    box: dict | None = None  # {"searches", "plants", "seconds"} of the box search; None when it is off
+    box: dict | None = None  # {"searches", "plants", "seconds", "skipped"} of the box search; None when it is off
+    proof: dict | None = None  # :meth:`qftopt.verify.rigorous.RigorousReport.to_dict` when the proof ran
+
+    @property
+    def status(self) -> str:
+        """"proved": the interval proof closed every spec and closed-loop stability over the whole box and band,
+        and the exact checks (the prefilter's poles, max_hf_gain) hold; "verified": the sampled check (dense grid
+        and box search) passed, the proof did not close or did not run; "violated": a point fails."""
+        if not self.ok:
+            return "violated"
+        return "proved" if self.proof is not None and self.proof["ok"] else "verified"
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        out = asdict(self)
+        out["status"] = self.status
+        for d, r in zip(out["specs"], self.specs):
+            d["status"] = r.status
+        return out
 
     def binding(self) -> list[SpecResult]:
         return [r for r in self.specs if not r.ok]
@@ -88,7 +115,7 @@ def spec_values(spec, family: fam.PlantFamily, design, w: np.ndarray, rows: np.n
     return bx.excess(spec, loop, w, family.problem.constants)
 
 
-def _to_reported(spec, excess: float) -> tuple[float, float, float]:
+def reported(spec, excess: float) -> tuple[float, float, float]:
     """(worst, bound, margin_db) from a relative or dB excess."""
     if spec.kind == "tracking":
         return excess, 0.0, -excess
@@ -111,7 +138,7 @@ def certify(problem: Problem, design: Design, family: fam.PlantFamily | None = N
     frequencies : rad/s, increasing (default: the problem's check grid); their range bounds the box search.
     progress : optional callable(str) for long runs.
     box : also search the parameter box between the grid's plants (:func:`qftopt.verify.boxsearch.search`) and take
-        the closed-loop poles of the plants it returns; the design is certified only if the box's worst holds.
+        the closed-loop poles of the plants it returns; the design passes only if the box's worst holds.
     store : the family's plant responses at the check frequencies, when they were kept (the synthesis screen's,
         :class:`qftopt.qft.dense.Responses`); evaluated block by block otherwise. The same expression trees give
         both: the store saves the evaluation, not a step of the check.
@@ -143,12 +170,12 @@ def certify(problem: Problem, design: Design, family: fam.PlantFamily | None = N
         g = grid[k]
         b = None if found is None else max([g, *found.maxima[k][:1]], key=lambda p: p.excess)  # g is a box point
         top = g if b is None else b
-        worst, bound, margin = _to_reported(spec, top.excess)
+        worst, bound, margin = reported(spec, top.excess)
         results.append(SpecResult(
             kind=spec.kind, name=spec.label, worst=float(worst), bound=float(bound),
             ok=bool(top.excess <= TOLERANCE), margin_db=float(margin), at=_at(problem, top),
-            grid_worst=float(_to_reported(spec, g.excess)[0]), grid_at=_at(problem, g),
-            box_worst=None if b is None else float(_to_reported(spec, b.excess)[0]),
+            grid_worst=float(reported(spec, g.excess)[0]), grid_at=_at(problem, g),
+            box_worst=None if b is None else float(reported(spec, b.excess)[0]),
             box_at=None if b is None else _at(problem, b),
         ))
     f_stable = bool(np.all(design.prefilter.poles.real < 0))

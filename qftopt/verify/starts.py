@@ -103,3 +103,52 @@ def local_maxima(values: np.ndarray, nb: np.ndarray) -> tuple[np.ndarray, np.nda
     rows, cols = np.nonzero((rank >= best) & (values > -np.inf))
     order = np.argsort(-values[rows, cols], kind="stable")
     return rows[order], cols[order]
+
+
+def grid_starts(u: np.ndarray, nb: np.ndarray, values: np.ndarray, cols: np.ndarray, w: np.ndarray,
+                regions: np.ndarray, edges: list[tuple[int, float]], cap: int,
+                face_cap: int) -> tuple[list[tuple[np.ndarray, int | None]], int]:
+    """The starts of one spec on one model's grid plants: its local maxima, those of each face of the box and
+    those at each band edge.
+
+    Parameters
+    ----------
+    u, nb : (n, d) the plants' unit coordinates and their neighbour table (:func:`neighbours`).
+    values, cols : (n, n_regions) the spec's largest excess per frequency region and its index into ``w``.
+    w, regions : the frequency grid (rad/s, increasing) and the first index of each region (:func:`regions`).
+    edges : (column, frequency): the band's first and last column in ``w`` and the band edge there (rad/s).
+    cap, face_cap : at most this many starts from the whole grid, and from each face or band edge (the
+        largest first).
+
+    Returns
+    -------
+    starts : (z, fixed) pairs: z (m, d + 1) start points in (u, ln w), searched with the coordinate ``fixed``
+        held (a face's) or over the whole domain (None).
+    skipped : the local maxima left without a search.
+    """
+    lw = np.log(w)
+    out, seen, skipped = [], set(), 0
+
+    def add(sel: np.ndarray, nbs: np.ndarray, q_of: np.ndarray, n: int, fixed: int | None, t=None) -> None:
+        nonlocal skipped
+        r, q = local_maxima(values[sel][:, q_of], nbs)
+        r, q = sel[r], q_of[q]
+        new = [i for i in range(r.size) if (r[i], q[i], fixed) not in seen and (r[i], q[i], None) not in seen]
+        skipped += max(0, len(new) - n)
+        new = np.array(new[:n], dtype=int)
+        r, q = r[new], q[new]
+        seen.update(zip(r.tolist(), q.tolist(), [fixed] * r.size))
+        z_t = lw[cols[r, q]] if t is None else np.full(r.size, t)
+        out.append((np.column_stack([u[r], z_t]), fixed))
+
+    d = u.shape[1]
+    every, all_q = np.arange(u.shape[0]), np.arange(regions.size)
+    add(every, nb, all_q, cap, None)
+    for i in range(d):
+        for side in (0.0, 1.0):
+            on = np.nonzero(u[:, i] == side)[0]
+            add(on, on_face(nb, on), all_q, face_cap, i)
+    for column, f in edges:
+        q = int(np.searchsorted(regions, column, side="right")) - 1  # the edge's own region
+        add(every, nb, np.array([q]), face_cap, d, np.log(f))
+    return out, skipped
