@@ -6,7 +6,7 @@ Example
 >>> problem = qftopt.load_problem("problems/qft_toolbox_ex2.toml")
 >>> tighter = problem.replace("specs[1].bound", 1.8)          # validated like the file
 >>> design = qftopt.load_design("docs/designs/qft_toolbox_ex2.json")
->>> report = qftopt.certify(problem, design)                  # sampled check, then the interval proof
+>>> report = qftopt.certify(problem, design, prove_time=60)   # sampled check, then the interval proof
 >>> report.status                                             # "proved", "verified" or "violated"
 >>> G, F = design.to_control()                                # python-control TransferFunctions
 >>> sampled = design.to_discrete(0.001, prewarp=100.0)        # Tustin coefficients
@@ -110,15 +110,16 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initi
                   prove_time=prove_time)
 
 
-def certify(problem: Problem, design: Design | str | Path = "reference", prove_time: float | None = PROVE_TIME,
+def certify(problem: Problem, design: Design | str | Path = "reference", prove_time: float | None = None,
             progress=None) -> Report:
-    """The independent check (``qftopt check``): the sampled certificate, then the interval proof.
+    """The independent check (``qftopt check``): the sampled certificate, then the interval proof if asked for.
 
     Parameters
     ----------
     design : a :class:`Design`, ``"reference"`` or a DESIGN.json path.
-    prove_time : seconds for the interval proof (:mod:`qftopt.verify.rigorous`) when the sampled check passes;
-        None or 0: no proof (the status is then at best "verified").
+    prove_time : seconds for the interval proof (:mod:`qftopt.verify.rigorous`) when the sampled check passes
+        (``qftopt check`` gives ``qftopt.verify.verdict.PROVE_TIME``); None or 0: the sampled check only, which
+        takes seconds where the proof can take minutes; the status is then at best "verified".
     progress : ``callable(str)`` for progress lines (the proof also shows its own on stderr), or None.
 
     Returns

@@ -127,7 +127,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
                         key=lambda r: (edge_first and degenerate.has_top_edge(layout, r.x), r.objective, r.start))
     report, binding, refuted = None, [], 0
     store = screen.check_grid(np.asarray(problem.grid.check, dtype=float), family.size)  # no plant evaluated twice
-    budget = {"left": float(prove_time or 0.0)}
+    budget = {"left": float(prove_time or 0.0), "total": float(prove_time or 0.0)}
     for r in candidates:
         design = _design(problem, layout, r)
         t1 = time.perf_counter()
@@ -173,9 +173,9 @@ def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budg
     timings = sol.timings
     for _ in range(MAX_REFUTATIONS):
         if budget["left"] < MIN_PROVE:
-            if budget["left"] > 0 or sol.refuted:
-                sol.report.notes.append("the interval proof did not run on this design: its budget was spent on "
-                                        f"refuting {sol.refuted} earlier designs")
+            if budget["total"] > 0:
+                sol.report.notes.append(f"the interval proof did not run on this design: {max(budget['left'], 0):.2g} s "
+                                        f"of its {budget['total']:g} s were left")
             sol.status = sol.report.status
             return True
         if progress:

@@ -1,21 +1,19 @@
 """The worst point of each spec over the whole parameter box, not only over its grid.
 
 The check family is a grid of the parameter box, and a resonance or a crossover can peak at a
-parameter value between grid points. For each spec and each plant model, a bounded local search
-(SLSQP) maximises the spec's excess (:func:`qftopt.qft.specs.violation`) over the parameters that the
+parameter value between grid points. For each spec and each plant model, bounded local searches
+(:mod:`qftopt.verify.ascent`, all starts at once) maximise the spec's excess (:func:`qftopt.qft.specs.violation`) over the parameters that the
 model uses and log frequency, inside the parameter box and the spec's band (within the range of the
 frequency grid). The searches start from every local maximum of the model's excess over the grid
 (:mod:`qftopt.verify.starts`: neighbourhoods of the box x regions of frequency), from the local maxima on
 each face of the box and at each band edge (searched on that face), and from the best few of a seeded,
-scrambled Sobol set of interior plants, screened on the frequency grid first. Every candidate is evaluated through the problem's expression trees and
-:mod:`qftopt.qft.specs`, the code that evaluates the grid (:func:`scan`): no formula is typed twice.
+scrambled Sobol set of interior plants, screened on the frequency grid first. Every candidate is evaluated
+through the problem's expression trees and :mod:`qftopt.qft.specs`, the code that evaluates the grid
+(:func:`scan`): no formula is typed twice.
 
 Coordinates: a parameter with min < max maps to u in [0, 1], linearly or logarithmically as its
 ``spacing`` says, and frequency is t = ln w. Gradients are central differences (one-sided on the faces
-of the box); the 2 d + 1 points of one gradient are evaluated in one vectorised call. SLSQP rather than
-L-BFGS-B: SciPy's L-BFGS-B calls BLAS on its tiny matrices, and OpenBLAS's threads on a loaded 2-core
-machine made the pump's search take 2.6 s (0.36 s with one BLAS thread) against SLSQP's 0.27 s, for
-the same maxima.
+of the box), the 2 d + 1 points of every start's gradient in one vectorised call.
 """
 
 from __future__ import annotations
@@ -25,7 +23,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 from scipy.stats import qmc
 
 from ..problem import expr as ex
@@ -35,14 +32,13 @@ from ..qft import specs as sp
 from ..qft.dense import excess
 from ..qft.family import PlantFamily, build
 from . import starts as st
+from .ascent import ascend
 
 MAX_STARTS = 24  # searches per spec and model from the local maxima of the grid, the largest first
 FACE_STARTS = 2  # searches per spec, model and face (of the box, or a band edge) from its local maxima
 SOBOL_LOG2 = 3  # 2**3 interior plants per model: each parameter's range has one of them in each eighth
 SOBOL_STARTS = 2  # searches per spec and model from the best of them
 SEED = 0
-STEP = 1e-6  # finite-difference step in u (unit range) and in ln w
-MAX_ITER = 60  # SLSQP iterations per search
 HUGE = 1e300  # finite stand-in for an infinite excess, so that the search's arithmetic stays finite
 
 Response = Callable[[np.ndarray], np.ndarray]
@@ -200,8 +196,8 @@ class BoxSearch:
         poles the certificate takes in addition to the grid's.
     searches : the number of local searches.
     seconds : wall time.
-    skipped : local maxima of the grid left without a search (beyond MAX_STARTS or FACE_STARTS per model
-        and face, the smallest first).
+    skipped : local maxima of the grid left without a search (beyond MAX_STARTS or FACE_STARTS per model and
+        face, the smallest first).
     """
 
     maxima: list[list[BoxPoint]]
@@ -241,7 +237,7 @@ def search(problem: Problem, responses: Responses, family: PlantFamily, grid: Sc
             if k < len(extra) and extra[k] is not None and extra[k].model == b.model:
                 z = np.append(b.coords(extra[k].parameters, 1)[0], np.log(extra[k].frequency))
                 starts.append((z[None], None))
-            found += [_maximise(problem, spec, b, responses, z, lo, hi, fixed) for zs, fixed in starts for z in zs]
+            found += _searches(problem, spec, b, responses, starts, lo, hi)
         ends += found
         maxima.append(_distinct(found))
     searches, ends = len(ends), _distinct(ends, frequency=False)
@@ -288,7 +284,8 @@ def climb(problem: Problem, responses: Responses, k: int, model: int, parameters
     z0 = np.append(b.coords({n: np.array([v]) for n, v in parameters.items()}, 1)[0], np.log(frequency))
     with np.errstate(all="ignore"):
         start = _excess_at(problem, spec, b, responses, z0[None], lo, hi, clip=False)[0]
-    return float(start), _maximise(problem, spec, b, responses, z0, lo, hi)
+    (top,) = _searches(problem, spec, b, responses, [(z0[None], None)], lo, hi)
+    return float(start), top
 
 
 def join(problem: Problem, parts: Sequence[PlantFamily]) -> PlantFamily:
@@ -333,45 +330,26 @@ def _local_starts(b: _Box, near: tuple[np.ndarray, ...], grid: Scan, k: int, spe
                           MAX_STARTS, FACE_STARTS)
 
 
-def _maximise(problem: Problem, spec: Spec, b: _Box, responses: Responses, z0: np.ndarray,
-              lo: float, hi: float, fixed: int | None = None) -> BoxPoint:
-    """One bounded local search of ``spec``'s excess over (u, ln w) from ``z0``, on the face where coordinate
-    ``fixed`` keeps its start value (None: the whole domain); never worse than its start."""
-    lb = np.append(np.zeros(b.dim), np.log(lo))
-    ub = np.append(np.ones(b.dim), np.log(hi))
+def _searches(problem: Problem, spec: Spec, b: _Box, responses: Responses,
+              starts: list[tuple[np.ndarray, int | None]], lo: float, hi: float) -> list[BoxPoint]:
+    """The local searches of ``spec``'s excess over (u, ln w) from ``starts`` ((z (m, dim + 1), the coordinate held
+    on its face or None)), all at once (:func:`qftopt.verify.ascent.ascend`); each end is never worse than its start."""
+    todo = [(z, fixed) for zs, fixed in starts for z in zs]
+    if not todo:
+        return []
+    z0 = np.array([z for z, _ in todo])
+    lb = np.tile(np.append(np.zeros(b.dim), np.log(lo)), (z0.shape[0], 1))
+    ub = np.tile(np.append(np.ones(b.dim), np.log(hi)), (z0.shape[0], 1))
     z0 = np.clip(z0, lb, ub)
-    if fixed is not None:
-        lb[fixed] = ub[fixed] = z0[fixed]
-    free = np.nonzero(ub > lb)[0]
-    n = free.size
-
-    excess_at = lambda z: _excess_at(problem, spec, b, responses, z, lo, hi)  # (m, dim + 1) -> (m,)
-
-    def full(y: np.ndarray) -> np.ndarray:  # the free coordinates -> the whole point
-        z = z0.copy()
-        z[free] = np.clip(y, lb[free], ub[free])
-        return z
-
-    def negated(y: np.ndarray) -> tuple[float, np.ndarray]:
-        z = full(y)
-        up, dn = np.minimum(z[free] + STEP, ub[free]), np.maximum(z[free] - STEP, lb[free])
-        pts = np.tile(z, (2 * n + 1, 1))
-        pts[1 + np.arange(n), free] = up
-        pts[1 + n + np.arange(n), free] = dn
-        v = excess_at(pts)
-        width = up - dn
-        grad = np.divide(v[1 : n + 1] - v[n + 1 :], width, out=np.zeros(n), where=width > 0)
-        return -float(v[0]), -grad
-
-    v0 = float(excess_at(z0[None])[0])
-    z, v = z0, v0
-    if n:
-        res = minimize(negated, z0[free], jac=True, method="SLSQP", bounds=list(zip(lb[free], ub[free])),
-                       options={"maxiter": MAX_ITER, "ftol": 1e-13})
-        if -res.fun > v0:
-            z, v = full(res.x), -float(res.fun)
-    params = {k: float(a[0]) for k, a in b.values(z[None, :-1]).items()}
-    return BoxPoint(b.model, params, float(np.clip(np.exp(z[-1]), lo, hi)), v)
+    for i, (_, fixed) in enumerate(todo):
+        if fixed is not None:
+            lb[i, fixed] = ub[i, fixed] = z0[i, fixed]
+    with np.errstate(all="ignore"):
+        z, value = ascend(lambda x: _excess_at(problem, spec, b, responses, x, lo, hi), z0, lb, ub)
+    values = b.values(z[:, :-1])
+    w = np.clip(np.exp(z[:, -1]), lo, hi)
+    return [BoxPoint(b.model, {k: float(a[i]) for k, a in values.items()}, float(w[i]), float(value[i]))
+            for i in range(z.shape[0])]
 
 
 def _excess_at(problem: Problem, spec: Spec, b: _Box, responses: Responses, z: np.ndarray, lo: float, hi: float,
