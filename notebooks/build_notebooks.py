@@ -157,7 +157,7 @@ def result(fields):
     \"\"\"(stored or fresh result dict, design or None) of one variant.\"\"\"
     if SOLVE:
         data = studies.solve_variant(base, fields)
-        return data, (qftopt.Design.from_control(*_control(data)) if data["status"] == "certified" else None)
+        return data, (qftopt.Design.from_control(*_control(data)) if "controller" in data else None)
     return studies.load(fields, STUDIES)
 
 
@@ -289,23 +289,23 @@ for eps, design, status, binding in stored:
         continue
     problem = aug.replace(path, eps)
     rep = qftopt.certify(problem, design)
-    front_rows.append({path: eps, "status": "certified" if rep.ok else "not certified by the recheck",
+    front_rows.append({path: eps, "status": rep.status,
                        f"worst:{label}": rep.specs[k].worst, "gain_hf_db": pt.objective_db(design, HF, "gain_at"),
                        "k_hf_db": 20 * np.log10(abs(design.controller.gain)),
                        "controller": {"num": design.controller.num.tolist(), "den": design.controller.den.tolist()}})
 free_design = found["base"]  # the file's problem, solved as the studies were
 anchors = [pt.Anchor("qftopt without the bound", pt.objective_db(free_design, HF, "gain_at"),
-                     pt.spec_value(aug, k, free_design)[0], evaluate({}, free_design)["certified"]),
+                     pt.spec_value(aug, k, free_design)[0], qftopt.certify(base, free_design).status),
            pt.Anchor("paper, eqs. (27), (29)", pt.objective_db(paper, HF, "gain_at"), pt.spec_value(aug, k, paper)[0],
-                     paper_report.ok, " (violates sensitivity (26))" if not paper_report.ok else "", reference=True)]
+                     paper_report.status, " (violates sensitivity (26))" if not paper_report.ok else "", reference=True)]
 print(f"{'eps':>10} {'status':>12} {'worst':>10} {'|G(j100)|':>10}")
 for r in front_rows:
-    if r["status"] == "certified":
+    if r["status"] in ("proved", "verified"):
         print(f"{r[path]:10.4g} {r['status']:>12} {r[f'worst:{label}']:10.4g} {r['gain_hf_db']:8.2f}dB")
     else:
         print(f"{r[path]:10.4g} {r['status']:>12}  {r.get('binding', '')}")
 for a in anchors:
-    print(f"{a.name}: worst {a.value:.4g}, |G(j100)| = {a.objective_db:.2f} dB, certified {a.certified}{a.note}")
+    print(f"{a.name}: worst {a.value:.4g}, |G(j100)| = {a.objective_db:.2f} dB, {a.status}{a.note}")
 display(Image(filename=str(pt.plot(aug, label, HF, front_rows, path, anchors, "02_front.png", " (m/(s N))"))))"""),
     ("md", """\
 ## What a QFT engineer reads from it

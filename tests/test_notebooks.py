@@ -119,7 +119,7 @@ def test_02_tradeoffs(executed):
     assert ref["gain_hf_db"] == pytest.approx(by_hand, abs=1e-9)
     assert ref["certified"] and 1.8 < ref["bound"] < 1.9
     path, label = s["front_path"], s["front_label"]
-    front = [r for r in s["front"] if r["status"] == "certified"]
+    front = [r for r in s["front"] if r["status"] == "verified"]  # the stored front, checked again (sampled)
     assert len(front) >= 2
     for r in front:
         assert r[f"worst:{label}"] <= r[path] * (1 + 1e-9)
