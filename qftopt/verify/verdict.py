@@ -55,7 +55,7 @@ def join(problem: Problem, design: Design, report: Report, proof) -> list[tuple[
 
     report.proof = proof.to_dict()
     names = [m.name for m in problem.plants]
-    responses = bx.Responses.of(design)
+    responses = bx.Responses.of(design, problem)
     found: list[tuple[int | None, BoxPoint]] = []
     for k, (r, o) in enumerate(zip(report.specs, proof.specs)):
         r.proof, r.left = o.status, float(o.left)
