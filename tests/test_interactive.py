@@ -106,11 +106,11 @@ def test_fields_and_the_nearest_stored_design(pump):
     assert all(s.kind != "front" for s in [spec.nearest({})])
 
 
-def test_solve_places_a_certified_point(write_problem):
+def test_solve_places_a_proved_point(write_problem):
     problem = qftopt.load_problem(write_problem(notebook_builder().MOTOR))  # the DC motor of notebook 04
     spec = sy.Specifier(problem, versus="sensitivity")
     out = spec.solve({"specs[0].bound": 1.4})
-    assert out.status == "certified" and out.stored is not None and out.start.startswith("none")
+    assert out.status == "proved" and out.stored is not None and out.start.startswith("none")  # the solve's proof
     x, y = out.stored.point
     num, den = out.stored.design.controller.num, out.stored.design.controller.den
     assert y == pytest.approx(20 * np.log10(abs(num[0] / den[0])), abs=1e-9)  # k_hf = lim s G(s), relative degree 1

@@ -93,11 +93,12 @@ def summary(report: Report) -> str:
     steps = "; the step envelopes are checked on samples of time" if report.time_domain else ""
     if report.proof is None:
         return f"VERIFIED (dense grid and box search); the interval proof did not run{steps}"
-    left = "; ".join(f"{name} {_left_text(f)}" for name, f in unresolved(report))
     if report.proof["ok"]:
         return f"VERIFIED (dense grid and box search); the interval proof closed every spec{steps}"
-    return (f"VERIFIED (dense grid and box search); not proved within {report.proof['time_limit']:.3g} s: "
-            f"{left or 'the proof did not close'}{steps}")
+    left = "; ".join(f"{name} {_left_text(f)}" + ("" if why == "time limit reached" else f" ({why})")
+                     for name, f, why in unresolved(report))
+    return (f"VERIFIED (dense grid and box search); not proved (interval proof, {report.proof['seconds']:.0f} s of "
+            f"{report.proof['time_limit']:.3g} s): {left or 'the proof did not close'}{steps}")
 
 
 def _step_lines(report: Report) -> list[str]:

@@ -86,12 +86,9 @@ def join(problem: Problem, design: Design, report: Report, proof) -> list[tuple[
     return found
 
 
-def unresolved(report: Report) -> list[tuple[str, float]]:
-    """(spec name or "closed-loop stability", fraction of box x band left) for what the proof did not close."""
+def unresolved(report: Report) -> list[tuple[str, float, str]]:
+    """(spec name or "closed-loop stability", fraction of box x band left, why) for what the proof did not close."""
     if report.proof is None:
         return []
-    out = [(r.name, float(r.left)) for r in report.specs if r.proof == "unresolved"]
-    st = report.proof["stability"]
-    if st["status"] == "unresolved":
-        out.append((st["name"], float(st["left"])))
-    return out
+    outcomes = [*report.proof["specs"], report.proof["stability"]]
+    return [(o["name"], float(o["left"]), o["reason"]) for o in outcomes if o["status"] == "unresolved"]
