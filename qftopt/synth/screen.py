@@ -163,7 +163,7 @@ class Screen:
         rows, cols = self._region(region)
         w = self.w[cols]
         GH = layout.controller.evaluate(x, 1j * w) * self.H[cols]
-        g_phase = layout.controller.phase(x, w) + np.pi  # per frequency, not per point
+        g_phase = np.broadcast_to(layout.controller.phase(x, w) + np.pi, w.shape)  # per frequency (a constant G: 0)
         mx, arg = np.empty(rows.size), np.empty(rows.size, dtype=int)
         for start in range(0, rows.size, CHUNK):  # blocks of rows stay in cache
             sl = slice(start, start + CHUNK)

@@ -1,20 +1,19 @@
 """The worst point of each spec over the whole parameter box, not only over its grid.
 
 The check family is a grid of the parameter box, and a resonance or a crossover can peak at a
-parameter value between grid points. For each spec and each plant model, a bounded local search
-(SLSQP) maximises the spec's excess (:func:`qftopt.qft.specs.violation`) over the parameters that the
+parameter value between grid points. For each spec and each plant model, bounded local searches
+(:mod:`qftopt.verify.ascent`, all starts at once) maximise the spec's excess (:func:`qftopt.qft.specs.violation`) over the parameters that the
 model uses and log frequency, inside the parameter box and the spec's band (within the range of the
-frequency grid). The searches start from the worst grid plants of the model at their worst grid
-frequency, and from the best few of a seeded, scrambled Sobol set of interior plants, screened on the
-frequency grid first. Every candidate is evaluated through the problem's expression trees and
-:mod:`qftopt.qft.specs`, the code that evaluates the grid (:func:`scan`): no formula is typed twice.
+frequency grid). The searches start from every local maximum of the model's excess over the grid
+(:mod:`qftopt.verify.starts`: neighbourhoods of the box x regions of frequency), from the local maxima on
+each face of the box and at each band edge (searched on that face), and from the best few of a seeded,
+scrambled Sobol set of interior plants, screened on the frequency grid first. Every candidate is evaluated
+through the problem's expression trees and :mod:`qftopt.qft.specs`, the code that evaluates the grid
+(:func:`scan`): no formula is typed twice.
 
 Coordinates: a parameter with min < max maps to u in [0, 1], linearly or logarithmically as its
 ``spacing`` says, and frequency is t = ln w. Gradients are central differences (one-sided on the faces
-of the box); the 2 d + 1 points of one gradient are evaluated in one vectorised call. SLSQP rather than
-L-BFGS-B: SciPy's L-BFGS-B calls BLAS on its tiny matrices, and OpenBLAS's threads on a loaded 2-core
-machine made the pump's search take 2.6 s (0.36 s with one BLAS thread) against SLSQP's 0.27 s, for
-the same maxima.
+of the box), the 2 d + 1 points of every start's gradient in one vectorised call.
 """
 
 from __future__ import annotations
@@ -24,22 +23,22 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 from scipy.stats import qmc
 
 from ..problem import expr as ex
 from ..problem.model import Parameter, Problem, Spec
-from ..qft import dense
+from ..qft import dense, sampling
 from ..qft import specs as sp
 from ..qft.dense import excess
 from ..qft.family import PlantFamily, build
+from . import starts as st
+from .ascent import ascend
 
-GRID_STARTS = 3  # searches per spec and model from its worst grid plants
+MAX_STARTS = 24  # searches per spec and model from the local maxima of the grid, the largest first
+FACE_STARTS = 2  # searches per spec, model and face (of the box, or a band edge) from its local maxima
 SOBOL_LOG2 = 3  # 2**3 interior plants per model: each parameter's range has one of them in each eighth
 SOBOL_STARTS = 2  # searches per spec and model from the best of them
 SEED = 0
-STEP = 1e-6  # finite-difference step in u (unit range) and in ln w
-MAX_ITER = 60  # SLSQP iterations per search
 HUGE = 1e300  # finite stand-in for an infinite excess, so that the search's arithmetic stays finite
 
 Response = Callable[[np.ndarray], np.ndarray]
@@ -53,12 +52,13 @@ class Responses:
     prefilter: Response
 
     @classmethod
-    def of(cls, design) -> Responses:
-        """From a :class:`qftopt.lti.design.Design` or a pair of callables ``(G, F)``."""
+    def of(cls, design, problem: Problem) -> Responses:
+        """From a :class:`qftopt.lti.design.Design` (as it runs in ``problem``'s loop, sampled or not:
+        :func:`qftopt.qft.sampling.responses`) or a pair of callables ``(G, F)``."""
         if isinstance(design, Responses):
             return design
         if hasattr(design, "controller"):
-            return cls(design.controller.freqresp, design.prefilter.freqresp)
+            return cls(*sampling.responses(problem, design))
         g, f = design
         return cls(g, f)
 
@@ -104,19 +104,41 @@ def pair_loop(family: PlantFamily, responses: Responses, w: np.ndarray, with_dis
                    H=family.problem.sensor_response(w), Pd=Pd)
 
 
-def scan(problem: Problem, family: PlantFamily, responses: Responses, w: np.ndarray,
-         progress=None, store: dense.Responses | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Every spec over every plant of ``family`` at every frequency ``w`` (rad/s): :func:`qftopt.qft.dense.spec_rows`
-    with the design's G and F; ``store`` holds the family's responses at ``w`` when they were kept.
+@dataclass(frozen=True)
+class Scan:
+    """Every spec over a family on a frequency grid, reduced per frequency region (:func:`qftopt.verify.starts.regions`).
 
-    Returns
-    -------
-    row_max : (n_specs, n_plants), the largest excess of each plant (-inf where the spec's band misses ``w``).
-    row_arg : (n_specs, n_plants) int, the index into ``w`` where it occurs.
+    max, arg : (n_specs, n_plants, n_regions), each plant's largest excess in each region (-inf outside the
+        spec's band) and its index into ``w``.
     """
+
+    w: np.ndarray
+    regions: np.ndarray
+    max: np.ndarray
+    arg: np.ndarray
+
+    @property
+    def row_max(self) -> np.ndarray:
+        """(n_specs, n_plants): each plant's largest excess."""
+        return self.max.max(axis=2, initial=-np.inf)
+
+    @property
+    def row_arg(self) -> np.ndarray:
+        """(n_specs, n_plants): the index into ``w`` of each plant's largest excess."""
+        q = np.argmax(self.max, axis=2)
+        return np.take_along_axis(self.arg, q[..., None], 2)[..., 0]
+
+
+def scan(problem: Problem, family: PlantFamily, responses: Responses, w: np.ndarray,
+         progress=None, store: dense.Responses | None = None) -> Scan:
+    """Every spec over every plant of ``family`` at every frequency ``w`` (rad/s): :func:`qftopt.qft.dense.spec_rows`
+    with the design's G and F, per frequency region; ``store`` holds the family's responses at ``w`` when they
+    were kept."""
     w = np.asarray(w, dtype=float)
-    return dense.spec_rows(problem, family, w, responses.controller(w), responses.prefilter(w), store=store,
-                           progress=progress)
+    q = st.regions(problem, w)
+    mx, arg = dense.spec_rows(problem, family, w, responses.controller(w), responses.prefilter(w), store=store,
+                              progress=progress, regions=q)
+    return Scan(w, q, mx, arg)
 
 
 def points_family(problem: Problem, model: np.ndarray, values: Mapping[str, np.ndarray]) -> PlantFamily:
@@ -175,50 +197,57 @@ class BoxSearch:
         poles the certificate takes in addition to the grid's.
     searches : the number of local searches.
     seconds : wall time.
+    skipped : local maxima of the grid left without a search (beyond MAX_STARTS or FACE_STARTS per model and
+        face, the smallest first).
     """
 
     maxima: list[list[BoxPoint]]
     plants: PlantFamily
     searches: int
     seconds: float
+    skipped: int = 0
 
 
-def search(problem: Problem, responses: Responses, family: PlantFamily, w: np.ndarray, row_max: np.ndarray,
-           row_arg: np.ndarray, extra: Sequence[BoxPoint | None] = ()) -> BoxSearch:
-    """Maximise every spec's excess over each model's parameter box and the spec's band within [w[0], w[-1]].
+def search(problem: Problem, responses: Responses, family: PlantFamily, grid: Scan,
+           extra: Sequence[BoxPoint | None] = ()) -> BoxSearch:
+    """Maximise every spec's excess over each model's parameter box and the spec's band within the grid's range.
 
     Parameters
     ----------
-    family, w, row_max, row_arg : the grid plants, the frequency grid (rad/s, increasing) and :func:`scan` of them.
+    family, grid : the grid plants and :func:`scan` of them (on an increasing frequency grid, rad/s).
     extra : per spec, one more start (e.g. the grid's worst point refined in frequency), or None.
 
     Deterministic: the Sobol set is seeded (SEED) and the searches run in a fixed order.
     """
     t0 = time.perf_counter()
+    w = grid.w
     boxes = [_Box.of(problem, m) for m in range(len(problem.plants))]
     sobol = join(problem, [b.family(problem, qmc.Sobol(b.dim, scramble=True, seed=SEED).random_base2(SOBOL_LOG2))
                             for b in boxes if b.dim])
-    s_max, s_arg = scan(problem, sobol, responses, w)
-    maxima, ends = [], []
+    s_grid = scan(problem, sobol, responses, w)
+    s_max, s_arg = s_grid.row_max, s_grid.row_arg
+    maxima, ends, left = [], [], 0
+    near = _neighbours(problem, boxes, family)
     for k, spec in enumerate(problem.specs):
         lo, hi = max(spec.min_frequency, w[0]), min(spec.max_frequency, w[-1])
         found = []
         for b in boxes if lo <= hi else ():
-            starts = [_grid_starts(b, family, w, row_max[k], row_arg[k], GRID_STARTS),
-                      _grid_starts(b, sobol, w, s_max[k], s_arg[k], SOBOL_STARTS)]
+            starts, skipped = _local_starts(b, near[b.model], grid, k, spec, lo, hi)
+            left += skipped
+            starts.append((_grid_starts(b, sobol, w, s_max[k], s_arg[k], SOBOL_STARTS), None))
             if k < len(extra) and extra[k] is not None and extra[k].model == b.model:
-                starts.append(np.append(b.coords(extra[k].parameters, 1)[0], np.log(extra[k].frequency))[None])
-            found += [_maximise(problem, spec, b, responses, z, lo, hi) for z in np.vstack(starts)]
+                z = np.append(b.coords(extra[k].parameters, 1)[0], np.log(extra[k].frequency))
+                starts.append((z[None], None))
+            found += _searches(problem, spec, b, responses, starts, lo, hi)
         ends += found
         maxima.append(_distinct(found))
     searches, ends = len(ends), _distinct(ends, frequency=False)
     plants = join(problem, [family_of(problem, ends), sobol])
-    return BoxSearch(maxima, plants, searches, time.perf_counter() - t0)
+    return BoxSearch(maxima, plants, searches, time.perf_counter() - t0, left)
 
 
 def box_worst(problem: Problem, design, family: PlantFamily | None = None, frequencies: np.ndarray | None = None,
-              row_worst: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
-              threshold: float = 0.0) -> list[list[BoxPoint]]:
+              store: dense.Responses | None = None, threshold: float = 0.0) -> list[list[BoxPoint]]:
     """Per spec, the points of the parameter box where its excess exceeds ``threshold``, worst first.
 
     The points are the distinct local maxima that :func:`search` finds, in (parameters, frequency).
@@ -228,11 +257,9 @@ def box_worst(problem: Problem, design, family: PlantFamily | None = None, frequ
     problem : the problem; its specs, plant models and parameter box.
     design : a :class:`qftopt.lti.design.Design`, or ``(G, F)``, callables of w (rad/s, array) returning the complex
         G(jw) and F(jw) of that shape, e.g. ``(lambda w: layout.controller.evaluate(x, 1j * w), ...)``.
-    family : the grid plants whose worst rows start the searches (default: the check family).
+    family : the grid plants whose local maxima start the searches (default: the check family).
     frequencies : rad/s, increasing: the grid of the starts, whose range bounds the search (default: the check grid).
-    row_worst : per spec, ``(max, arg)``: the largest excess (:func:`qftopt.qft.specs.violation`) of each plant of
-        ``family`` on ``frequencies``, shape (n_plants,), and its index into ``frequencies``, e.g. from the
-        exchange loop's screen; computed by :func:`scan` when omitted.
+    store : the responses of ``family`` at ``frequencies`` when they were kept (e.g. the exchange loop's screen).
     threshold : the excess above which a point is returned (0: the violations).
 
     Returns
@@ -240,15 +267,26 @@ def box_worst(problem: Problem, design, family: PlantFamily | None = None, frequ
     One list per spec, in ``problem.specs`` order, of :class:`BoxPoint` (model index into ``problem.plants``,
     the model's parameters by name, frequency in rad/s, excess).
     """
-    responses = Responses.of(design)
+    responses = Responses.of(design, problem)
     family = family or build(problem, problem.grid.check_parameter_points)
     w = np.asarray(problem.grid.check if frequencies is None else frequencies, dtype=float)
-    if row_worst is None:
-        row_max, row_arg = scan(problem, family, responses, w)
-    else:
-        row_max, row_arg = np.array([m for m, _ in row_worst]), np.array([a for _, a in row_worst])
-    found = search(problem, responses, family, w, row_max, row_arg)
+    found = search(problem, responses, family, scan(problem, family, responses, w, store=store))
     return [[p for p in points if p.excess > threshold] for points in found.maxima]
+
+
+def climb(problem: Problem, responses: Responses, k: int, model: int, parameters: Mapping[str, float],
+          frequency: float) -> tuple[float, BoxPoint]:
+    """From a point of the box (e.g. a counterexample of the interval proof): spec ``k``'s excess there, and the
+    local maximum that one search from it reaches, over the model's box and the spec's band within the check
+    grid's range widened to the point's frequency (rad/s)."""
+    spec, b, w = problem.specs[k], _Box.of(problem, model), problem.grid.check
+    lo = max(spec.min_frequency, min(frequency, w[0]))
+    hi = min(spec.max_frequency, max(frequency, w[-1]))
+    z0 = np.append(b.coords({n: np.array([v]) for n, v in parameters.items()}, 1)[0], np.log(frequency))
+    with np.errstate(all="ignore"):
+        start = _excess_at(problem, spec, b, responses, z0[None], lo, hi, clip=False)[0]
+    (top,) = _searches(problem, spec, b, responses, [(z0[None], None)], lo, hi)
+    return float(start), top
 
 
 def join(problem: Problem, parts: Sequence[PlantFamily]) -> PlantFamily:
@@ -274,36 +312,55 @@ def _grid_starts(b: _Box, family: PlantFamily, w: np.ndarray, vmax: np.ndarray, 
     return np.column_stack([u, np.log(w[varg[rows]])])
 
 
-def _maximise(problem: Problem, spec: Spec, b: _Box, responses: Responses, z0: np.ndarray,
-              lo: float, hi: float) -> BoxPoint:
-    """One bounded local search of ``spec``'s excess over (u, ln w) from ``z0``; never worse than its start."""
-    lb = np.append(np.zeros(b.dim), np.log(lo))
-    ub = np.append(np.ones(b.dim), np.log(hi))
+def _neighbours(problem: Problem, boxes: Sequence[_Box], family: PlantFamily) -> list[tuple[np.ndarray, ...]]:
+    """Per model: its rows in ``family``, their unit coordinates and their neighbour table (:mod:`.starts`)."""
+    out = []
+    for b in boxes:
+        rows = np.nonzero(family.model == b.model)[0]
+        u = b.coords({name: v[rows] for name, v in family.values.items()}, rows.size)
+        out.append((rows, u, st.neighbours(u, st.NEIGHBOUR * st.spacing(u))))
+    return out
+
+
+def _local_starts(b: _Box, near: tuple[np.ndarray, ...], grid: Scan, k: int, spec: Spec, lo: float,
+                  hi: float) -> tuple[list[tuple[np.ndarray, int | None]], int]:
+    """The starts of spec ``k`` on model ``b`` from the grid (:func:`qftopt.verify.starts.grid_starts`)."""
+    rows, u, nb = near
+    edges = list(zip(st.band_columns(spec, grid.w), (lo, hi)))
+    return st.grid_starts(u, nb, grid.max[k, rows], grid.arg[k, rows], grid.w, grid.regions, edges,
+                          MAX_STARTS, FACE_STARTS)
+
+
+def _searches(problem: Problem, spec: Spec, b: _Box, responses: Responses,
+              starts: list[tuple[np.ndarray, int | None]], lo: float, hi: float) -> list[BoxPoint]:
+    """The local searches of ``spec``'s excess over (u, ln w) from ``starts`` ((z (m, dim + 1), the coordinate held
+    on its face or None)), all at once (:func:`qftopt.verify.ascent.ascend`); each end is never worse than its start."""
+    todo = [(z, fixed) for zs, fixed in starts for z in zs]
+    if not todo:
+        return []
+    z0 = np.array([z for z, _ in todo])
+    lb = np.tile(np.append(np.zeros(b.dim), np.log(lo)), (z0.shape[0], 1))
+    ub = np.tile(np.append(np.ones(b.dim), np.log(hi)), (z0.shape[0], 1))
     z0 = np.clip(z0, lb, ub)
-    n = z0.size
+    for i, (_, fixed) in enumerate(todo):
+        if fixed is not None:
+            lb[i, fixed] = ub[i, fixed] = z0[i, fixed]
+    with np.errstate(all="ignore"):
+        z, value = ascend(lambda x: _excess_at(problem, spec, b, responses, x, lo, hi), z0, lb, ub)
+    values = b.values(z[:, :-1])
+    w = np.clip(np.exp(z[:, -1]), lo, hi)
+    return [BoxPoint(b.model, {k: float(a[i]) for k, a in values.items()}, float(w[i]), float(value[i]))
+            for i in range(z.shape[0])]
 
-    def excess_at(z: np.ndarray) -> np.ndarray:  # (m, n) -> (m,)
-        wz = np.clip(np.exp(z[:, -1]), lo, hi)  # exp(ln lo) may round below lo, out of the band
-        loop = pair_loop(b.family(problem, z[:, :-1]), responses, wz, spec.kind == "disturbance")
-        return np.clip(excess(spec, loop, wz, problem.constants), -HUGE, HUGE)
 
-    def negated(z: np.ndarray) -> tuple[float, np.ndarray]:
-        z = np.clip(z, lb, ub)
-        up, dn = np.minimum(z + STEP, ub), np.maximum(z - STEP, lb)
-        pts = np.tile(z, (2 * n + 1, 1))
-        pts[1 + np.arange(n), np.arange(n)] = up
-        pts[1 + n + np.arange(n), np.arange(n)] = dn
-        v = excess_at(pts)
-        width = up - dn
-        grad = np.divide(v[1 : n + 1] - v[n + 1 :], width, out=np.zeros(n), where=width > 0)
-        return -float(v[0]), -grad
-
-    v0 = float(excess_at(z0[None])[0])
-    res = minimize(negated, z0, jac=True, method="SLSQP", bounds=list(zip(lb, ub)),
-                   options={"maxiter": MAX_ITER, "ftol": 1e-13})
-    z, v = (np.clip(res.x, lb, ub), -float(res.fun)) if -res.fun > v0 else (z0, v0)
-    params = {k: float(a[0]) for k, a in b.values(z[None, :-1]).items()}
-    return BoxPoint(b.model, params, float(np.clip(np.exp(z[-1]), lo, hi)), v)
+def _excess_at(problem: Problem, spec: Spec, b: _Box, responses: Responses, z: np.ndarray, lo: float, hi: float,
+               clip: bool = True) -> np.ndarray:
+    """The excess at points z (m, dim + 1) of (u, ln w), with w held in [lo, hi]; clipped to +-HUGE (``clip``) so
+    that a search's arithmetic stays finite."""
+    wz = np.clip(np.exp(z[:, -1]), lo, hi)  # exp(ln lo) may round below lo, out of the band
+    loop = pair_loop(b.family(problem, z[:, :-1]), responses, wz, spec.kind == "disturbance")
+    v = excess(spec, loop, wz, problem.constants)
+    return np.clip(v, -HUGE, HUGE) if clip else v
 
 
 def _distinct(points: Sequence[BoxPoint], frequency: bool = True) -> list[BoxPoint]:
