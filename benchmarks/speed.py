@@ -18,9 +18,15 @@ with H = 1/(0.025 s + 1). The yardstick's worst values are printed next to the c
 cross-check (the certificate is a little higher: it refines between grid frequencies).
 
 Then (unless ``--no-solve``) the phases of ``solve`` at default flags as the solver reports them (setup
-with the global stage, the search over all starts, the certificate; per exchange round the NLP, its
+with the global stage, the search over all starts, the certificate, the proof; per exchange round the NLP, its
 build and the dense screen), and the wall time and peak memory of ``qftopt check`` and ``qftopt solve``
 in fresh interpreters, also as ratios to the yardstick measured in the same run.
+
+Then (unless ``--no-rounds``) the exchange rounds of both problems three ways, in-process with one job and no
+proof: cold rounds on a growing working set (every round from the last iterate, zero multipliers), warm rounds
+(IPOPT from the last round's primal and dual solution, :data:`qftopt.synth.exchange.WARM_ROUNDS`), and warm rounds
+on a working set that also shrinks (:mod:`qftopt.synth.workingset`): rounds, IPOPT iterations, working-set sizes,
+NLP seconds, the objective and the status; and each round of the default (the last) with its start.
 """
 
 from __future__ import annotations
@@ -164,7 +170,8 @@ def solve_phases(name: str) -> list[tuple[str, float]]:
     sol = solve(problem)
     rows = [("solve: setup (family, screen, global stage)", sol.timings["setup"]),
             ("solve: search (all starts, --jobs 2)", sol.timings["search"]),
-            ("solve: certificate of the winner", sol.timings.get("certify", float("nan")))]
+            ("solve: certificate of the winner", sol.timings.get("certify", float("nan"))),
+            ("solve: interval proof", sol.timings.get("prove", float("nan")))]
     rounds = [r for st in sol.starts for r in st.rounds]
     if rounds:
         rows += [(f"solve: NLP per round (mean of {len(rounds)})", statistics.mean(r.nlp_seconds for r in rounds)),
@@ -173,10 +180,44 @@ def solve_phases(name: str) -> list[tuple[str, float]]:
     return rows
 
 
+ROUND_VARIANTS = (("cold rounds, growing set", False, 0), ("warm rounds, growing set", True, 0),
+                  ("warm rounds, shrinking set", True, None))
+
+
+def round_variants(name: str) -> None:
+    """The exchange rounds of ``name`` with and without warm starts and a shrinking working set (one job, in
+    process, so that the switches reach the exchange loop; no proof)."""
+    from qftopt.synth import exchange, solve, workingset
+
+    problem = pb.load(ROOT / "problems" / f"{name}.toml")
+    default_drop = workingset.DROP_ROUNDS
+    print(f"{name}: {'variant':<28} {'status':<9} {'objective':>10} {'rounds':>6} {'IPOPT it':>8} {'it/round':>8} "
+          f"{'pairs mean':>10} {'pairs max':>9} {'NLP s':>7}")
+    try:
+        for label, warm, drop in ROUND_VARIANTS:
+            exchange.WARM_ROUNDS, workingset.DROP_ROUNDS = warm, default_drop if drop is None else drop
+            sol = solve(problem, jobs=1, prove_time=None)
+            rounds = [r for st in sol.starts for r in st.rounds]
+            sizes = [[r.solved_pairs for r in st.rounds] for st in sol.starts]
+            flat = [n for sz in sizes for n in sz]
+            its = sum(r.iterations for r in rounds)
+            objective = f"{sol.best.objective:.5f}" if sol.best is not None else "-"
+            print(f"{name}: {label:<28} {sol.status:<9} {objective:>10} {len(rounds):>6} {its:>8} "
+                  f"{its / max(len(rounds), 1):>8.1f} {statistics.mean(flat):>10.0f} {max(flat):>9} "
+                  f"{sum(r.nlp_seconds for r in rounds):>7.2f}", flush=True)
+        print(f"{name}: rounds of the last variant (start, round: IPOPT iterations, pairs the NLP saw, dropped after)")
+        for st, sz in zip(sol.starts, sizes):
+            print(f"  start {st.start} ({st.status}): " + ", ".join(
+                f"{r.index}: {r.iterations} it, {n} pairs, -{r.dropped}" for r, n in zip(st.rounds, sz)))
+    finally:
+        exchange.WARM_ROUNDS, workingset.DROP_ROUNDS = True, default_drop
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-solve", action="store_true", help="skip the solve phases and the command wall times")
+    ap.add_argument("--no-rounds", action="store_true", help="skip the exchange rounds with and without warm starts")
     args = ap.parse_args()
     from qftopt.cli import tune_allocator
 
@@ -208,6 +249,9 @@ def main() -> None:
             wall, mb = command_seconds(argv)
             label = f"qftopt {argv[0]}"
             print(f"{name:<17} {label:<36} {wall:>8.3f} {wall / yard_s:>12.4f} {mb:>8.0f}", flush=True)
+    if not args.no_rounds:
+        for name in PROBLEMS:
+            round_variants(name)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,11 @@ unseen between rounds. Whatever the argument, the screen computes the
 closed-loop poles of every plant each round, and a round whose design has
 an unstable loop is never accepted: its critical frequencies (the minimum of
 ``|1 + L|``) join the working set of the stability and sensitivity specs.
+
+Each round starts from the last converged round's primal and dual solution (WARM_ROUNDS: IPOPT's warm start
+with a small barrier parameter; a pair carried over keeps its multipliers), and the working set shrinks as well
+as it grows: pairs far from binding for two rounds leave it, and the screen puts them back if they are violated
+again (:mod:`.workingset`).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from . import nlp, nyquist, spreadmode
 from .frequencies import stage_frequencies, subset, working_frequencies
 from .screen import RowWorst, Screen, block_data
 from .structure import Layout
+from .workingset import Multipliers, WorkingSet
 
 MARGIN_DB = 0.02  # NLP constraints hold with 0.02 dB to spare
 MARGIN = 2 * np.log(10 ** (MARGIN_DB / 20))  # the same in log-squared units
@@ -34,6 +40,7 @@ INITIAL_ROWS_PER_SPEC = 3
 DIVERGED = 0.25  # a round whose design destabilises this fraction of the family is undone
 TRUST = 0.5  # log units: the trust region of the round after such a round (halved up to three times)
 NOISE_TOLERANCE = 2e-3  # log-squared units (0.009 dB): the noise peak between working points
+WARM_ROUNDS = True  # a round starts from the last converged round's primal and dual solution
 
 
 @dataclass
@@ -49,6 +56,8 @@ class Round:
     worst_excess: float
     stable: bool
     objective: float
+    dropped: int = 0  # pairs that left the working set after this round (:meth:`.workingset.WorkingSet.shrink`)
+    solved_pairs: int = 0  # the pairs of this round's NLP (``pairs``: after the round's changes, the next round's)
 
 
 @dataclass
@@ -63,34 +72,7 @@ class StartResult:
     seconds: float = 0.0
     working_set: WorkingSet | None = None  # the loop's last working set, to resume it (:func:`resume`)
     added: PlantFamily | None = None  # the plants the loop appended to the screen, in their row order
-
-
-class WorkingSet:
-    """Per spec, for the noise objective and for the Nyquist condition, a set of (plant row, frequency) pairs."""
-
-    def __init__(self, n_specs: int):
-        # insertion-ordered (dict keys), so that old pairs keep their places for warm starts
-        self.pairs: list[dict[tuple[int, float], None]] = [{} for _ in range(n_specs + 3)]
-        self.noise, self.nyquist, self.side = n_specs, n_specs + 1, n_specs + 2
-        self.side_data: dict[tuple[int, float], tuple[float, float]] = {}  # (row, w) -> (phase level, side)
-        self.spread: dict[tuple[int, int, float], None] = {}  # spread mode: (row i, row k, w), i < k
-
-    def add(self, k: int, rows, freqs) -> int:
-        before = len(self.pairs[k])
-        self.pairs[k].update(((int(r), float(f)), None) for r, f in zip(rows, freqs))
-        return len(self.pairs[k]) - before
-
-    def arrays(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        items = list(self.pairs[k])
-        return np.array([r for r, _ in items], dtype=int), np.array([f for _, f in items], dtype=float)
-
-    @property
-    def size(self) -> int:
-        return sum(len(p) for p in self.pairs) + len(self.spread)
-
-    @property
-    def plants(self) -> int:
-        return len({r for p in self.pairs for r, _ in p} | {r for i, k, _ in self.spread for r in (i, k)})
+    multipliers: Multipliers | None = None  # the last converged round's, to warm-start a resumed loop
 
 
 def template_extremes(screen: Screen, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -191,10 +173,12 @@ def _working_rows(ws: WorkingSet, screen: Screen) -> np.ndarray:
 
 
 def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start: int = 0,
-        x_ref: np.ndarray | None = None, progress=None, working_set: WorkingSet | None = None) -> StartResult:
+        x_ref: np.ndarray | None = None, progress=None, working_set: WorkingSet | None = None,
+        multipliers: Multipliers | None = None) -> StartResult:
     """The exchange loop from ``x0`` until the screen finds no violation and no unstable loop.
 
-    ``working_set``: the pairs to begin with (:func:`resume`), instead of :func:`initial_working_set`'s.
+    ``working_set``: the pairs to begin with (:func:`resume`), instead of :func:`initial_working_set`'s;
+    ``multipliers``: the dual solution at ``x0`` of a loop on that set, for the first round's warm start.
     """
     t_start = time.perf_counter()
     size = screen.family.size
@@ -211,7 +195,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
     def result(status: str, binding: list[dict]) -> StartResult:
         added = subset(screen.family, np.arange(size, screen.family.size))
         return StartResult(start, status, x, nres.objective if nres else np.inf, rounds, binding,
-                           time.perf_counter() - t_start, ws, added)
+                           time.perf_counter() - t_start, ws, added, multipliers)
 
     fit_failure = None
     rounds: list[Round] = []
@@ -224,10 +208,14 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
     failures = 0
     x_stable = x if start_stable else None
     trust = None
+    noise_block = obj.minimize == "noise_effort"
     for index in range(MAX_ROUNDS):
-        warm = (nres.lam_g, nres.lam_x) if nres is not None and nres.success and trust is None else None
-        nres = nlp.solve(layout, _blocks(problem, screen, ws, spread_k), x, obj.minimize, margin=MARGIN,
-                         frequency=obj.frequency, x_ref=x_ref, warm=warm, trust=trust, fixed=fixed)
+        solved_pairs = ws.size
+        blocks, keys = _blocks(problem, screen, ws, spread_k), ws.block_keys(noise_block, spread_k)
+        warm = multipliers.warm(keys, blocks) if WARM_ROUNDS and multipliers is not None and trust is None else None
+        nres = nlp.solve(layout, blocks, x, obj.minimize, margin=MARGIN, frequency=obj.frequency, x_ref=x_ref,
+                         warm=warm, trust=trust, fixed=fixed)
+        multipliers = Multipliers(keys, nres) if nres.success else None
         x = nres.x
         t0 = time.perf_counter()
         xd = x[: layout.size]
@@ -237,6 +225,8 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
         worst = [e.worst for e in excess]
         maxre = screen.max_real_part(layout.controller.to_tf(xd))
         unstable = np.nonzero(~(maxre <= -problem.grid.min_decay))[0]
+        # pairs far from binding leave before the violators join (a violated one comes back, and stays)
+        dropped = ws.shrink(keys, nres.slack, spread_k) if nres.success and unstable.size == 0 else 0
         if progress:
             for k, e in enumerate(excess):
                 if worst[k] > 0:
@@ -250,12 +240,13 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
         if len(ws.pairs[ws.nyquist]):
             added += _add_worst(ws, ws.nyquist, screen.nyquist_excess(layout, xd), screen.w)
         rounds.append(Round(index, ws.size, ws.plants, nres.status, nres.iterations, nres.build_seconds,
-                            nres.seconds, time.perf_counter() - t0, max(worst), unstable.size == 0, nres.objective))
+                            nres.seconds, time.perf_counter() - t0, max(worst), unstable.size == 0, nres.objective,
+                            dropped, solved_pairs))
         if progress:
             progress(f"start {start} round {index}: {nres.status}, {nres.iterations} it, objective "
                      f"{nres.objective:.4f}, worst excess " + "/".join(f"{v:+.2g}" for v in worst) + ", "
                      f"{'stable' if unstable.size == 0 else f'{unstable.size} unstable'}, working set "
-                     f"{rounds[-1].pairs} pairs / {rounds[-1].plants} plants")
+                     f"{rounds[-1].pairs} pairs / {rounds[-1].plants} plants ({dropped} dropped)")
         if max(worst) <= 0 and unstable.size == 0 and not noise_added:
             if spread_k is not None:  # the controller meets the spread: fit the prefilter, screen tracking
                 fitted, fit_failure = spreadmode.fit_prefilter(problem, screen, layout, xd, spread_k,
@@ -314,7 +305,8 @@ def resume(problem: Problem, layout: Layout, screen: Screen, r: StartResult, poi
             ks = [k] if k is not None else [i for i, s in enumerate(problem.specs) if s.kind in ("stability", "sensitivity")]
             for i in ks:
                 ws.add(i, [row], [max(p.frequency, float(screen.w[0]))])  # a real pole has frequency 0
-        out = run(problem, layout, screen, r.x, start=r.start, x_ref=x_ref, progress=progress, working_set=ws)
+        out = run(problem, layout, screen, r.x, start=r.start, x_ref=x_ref, progress=progress, working_set=ws,
+                  multipliers=r.multipliers)
         out.added = subset(screen.family, np.arange(size, screen.family.size))
     finally:
         screen.truncate(size)

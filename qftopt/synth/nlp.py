@@ -108,6 +108,7 @@ class NLPResult:
     max_violation: float  # largest constraint value (log-squared units) at x, incl. the margin
     lam_g: list[np.ndarray]  # constraint multipliers, one array per block (for warm starts)
     lam_x: np.ndarray
+    slack: list[np.ndarray]  # per block, each constraint's bound minus its value at x (log-squared units)
 
 
 def mapped(layout: Layout, blocks: list[SpecBlock]) -> list[ca.Function]:
@@ -173,9 +174,9 @@ def solve(layout: Layout, blocks: list[SpecBlock], x0: np.ndarray, minimize: str
     ----------
     margin : constraints hold with this much to spare (log-squared units), so that the
         dense certificate, which has no margin, passes between working points.
-    warm : multipliers of a previous solve (per block, and of the bounds). A block's
-        pairs only grow at its end, so its old multipliers keep their places; new
-        pairs start at zero.
+    warm : multipliers of the constraints (one array per block, in the order of the block's constraints, and
+        of the bounds), e.g. a previous solve's for the pairs it shares with this one (:mod:`.exchange`); a
+        block's array shorter than its constraints is padded with zeros at its end (new pairs).
     trust : if given, every variable stays within this distance of ``x0`` (log units; a quarter of it for
         dampings): a trust region for a round that follows one which left the stable region.
     fixed : variables held at ``x0`` (spread mode: the prefilter's, which no constraint involves).
@@ -237,8 +238,14 @@ def _run(x, obj, gg, args, options, sizes, t0) -> NLPResult:
         iterations=int(stats.get("iter_count", 0)), seconds=time.perf_counter() - t1, build_seconds=t1 - t0,
         max_violation=float(gv.max()) if gv.size else -np.inf,
         lam_g=np.split(np.asarray(sol["lam_g"]).ravel(), np.cumsum(sizes)[:-1]),
-        lam_x=np.asarray(sol["lam_x"]).ravel(),
+        lam_x=np.asarray(sol["lam_x"]).ravel(), slack=np.split(-gv, np.cumsum(sizes)[:-1]),
     )
+
+
+def rows_per_pair(b: SpecBlock) -> int:
+    """Constraints per working pair of ``b`` (tracking and spread: an upper and a lower one), contiguous in the
+    NLP's constraint vector."""
+    return 2 if b.kind in ("tracking", "spread") and not b.noise_objective else 1
 
 
 def _margins(b: SpecBlock, margin: float) -> np.ndarray:
@@ -249,7 +256,7 @@ def _margins(b: SpecBlock, margin: float) -> np.ndarray:
     """
     if b.kind in ("nyquist", "side"):
         return np.zeros(b.n)
-    if b.kind not in ("tracking", "spread"):
+    if rows_per_pair(b) == 1:
         return np.full(b.n, margin)
     m = np.minimum(margin, 0.05 * (b.data[Row.UPPER] - b.data[Row.LOWER]))
     return np.repeat(m, 2)
