@@ -8,6 +8,7 @@ the ``plot_*`` functions draw on a given Axes and ``save`` writes a figure. Magn
 from __future__ import annotations
 
 import io
+import textwrap
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -54,6 +55,11 @@ def new_figure(rows: int = 1, cols: int = 1, size=(8.0, 6.0)):
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False)
     return fig, axes
+
+
+def set_title(ax, title: str, width: int = 80) -> None:
+    """A title from the axes' left edge, wrapped: a centred long title runs off the figure's left side."""
+    ax.set_title("\n".join(textwrap.wrap(title, width)), loc="left")
 
 
 def save(fig: Figure, path: str | Path, dpi: int = 100) -> Path:
@@ -179,7 +185,7 @@ def plot_templates(ax, tpl: Templates, title: str = "Plant templates", family: P
     ax.set_xlabel("plant phase ∠P(jω) (deg)")
     ax.set_ylabel("plant magnitude |P(jω)| (dB)")
     ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.9)
-    ax.set_title(title)
+    set_title(ax, title)
     at = [(tpl.phase[tpl.nominal, j], tpl.mag_db[tpl.nominal, j]) for j in range(tpl.w.size)]
     place_labels(ax, at, [f"{wj:g} rad/s" for wj in tpl.w], avoid=np.column_stack([tpl.phase.ravel(),
                  tpl.mag_db.ravel()]), fontweight="bold")
@@ -286,7 +292,7 @@ def plot_bounds(ax, bounds: Sequence[Bound], loop: tuple[np.ndarray, np.ndarray]
     nichols_axes(ax, (-360.0, 0.0), ylim)
     if legend:
         ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.9)
-    ax.set_title(title)
+    set_title(ax, title)
     return handles
 
 
@@ -303,7 +309,7 @@ def _freq_axes(ax, w, ylabel: str, title: str, ylim=None) -> None:
     ax.grid(True, which="both", color="0.9")
     ax.set_xlabel("frequency ω (rad/s)")
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    set_title(ax, title)
 
 
 def plot_tracking(ax, w, T: np.ndarray, upper: np.ndarray, lower: np.ndarray, title: str) -> None:

@@ -246,7 +246,7 @@ class Specifier:
         ax.set_xscale("log")
         ax.set_xlabel(f"worst {aug.specs[k].label} over the vertex plants")
         ax.set_ylabel(f"|G(j{obj.frequency:g})| (dB)" if obj.minimize == "gain_at" else "k_hf = lim s^r G(s) (dB)")
-        ax.set_title(f"{self.problem.name}: certified designs on the trade-off plane (lower left is better)")
+        ax.set_title(f"{self.problem.name}: proved and verified designs on the trade-off plane (lower left is better)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
         ax.margins(0.25, 0.1)
