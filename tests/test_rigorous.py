@@ -19,7 +19,8 @@ from qftopt.cli import main
 from qftopt.lti import design as dz
 from qftopt.problem import expr as ex
 from qftopt.problem import loader as pb
-from qftopt.qft import specs as sp
+from qftopt.verify import enclosures as en
+from qftopt.verify import forms
 from qftopt.verify import interval as iv
 from qftopt.verify import rigorous as rg
 from qftopt.verify import sampled as verify
@@ -33,7 +34,7 @@ SLACK = 1e-9  # relative: the NumPy samples carry their own rounding (~1e-15); t
 
 def _box(prob, model, u_lo, u_width, lw, dw, form):
     """A parameter box (unit coordinates u_lo .. u_lo + u_width of each free parameter) and a frequency box."""
-    free = rg._free(prob, model)
+    free = en.free(prob, model)
     lo, hi = [], []
     for j, p in enumerate(free):
         a, b = u_lo[j] * (1 - u_width[j]), u_lo[j] * (1 - u_width[j]) + u_width[j]
@@ -67,10 +68,10 @@ def test_the_plant_enclosure_contains_every_numpy_sample(which, seed, lw, dw, fo
     name, model = which
     prob = PROBLEMS[name]
     rng = np.random.default_rng(seed)
-    n_free = len(rg._free(prob, model))
+    n_free = len(en.free(prob, model))
     free, lo, hi = _box(prob, model, rng.random(n_free), rng.random(n_free) * width, lw, dw, form)
-    enclose = rg._enclosure(prob, dz.Design(dz.TF.one(), dz.TF.one()), model, free, form, 0.0,
-                            lambda loop, ev: loop.P.value())
+    enclose = en.enclosure(prob, dz.Design(dz.TF.one(), dz.TF.one()), model, form, 0.0,
+                           lambda loop, ev: loop.P.value())
     P = enclose(lo, hi, True).v
     values, w = _samples(free, lo, hi, form, 200, rng)
     env = {**{k: np.asarray(v) for k, v in prob.constants.items()}, **{p.name: p.nominal for p in prob.parameters},
@@ -94,7 +95,7 @@ def test_the_spec_bound_is_above_every_numpy_sample(spec, which, seed, lw, dw, f
     s = prob.specs[spec % len(prob.specs)]
     design = dz.load(ROOT / "docs" / "designs" / f"{DESIGNS[name]}.json")
     rng = np.random.default_rng(seed)
-    n_free = len(rg._free(prob, model))
+    n_free = len(en.free(prob, model))
     free, lo, hi = _box(prob, model, rng.random(n_free), rng.random(n_free) * width, lw, dw, form)
     values, w = _samples(free, lo, hi, form, 300, rng)
     keep = (w >= s.min_frequency) & (w <= s.max_frequency)
@@ -112,21 +113,19 @@ def test_the_spec_bound_is_above_every_numpy_sample(spec, which, seed, lw, dw, f
     if s.kind == "tracking":
         tu, tl = (np.abs(ex.freqresp(e, w, dict(prob.constants))) for e in (s.upper, s.lower))
         sides = [np.abs(f / tu) ** 2, np.abs(tl / f) ** 2]
-        whats = [lambda loop, ev: (sp.closed_loop("tracking", loop) / ev(s.upper)).magnitude2(),
-                 lambda loop, ev: (ev(s.lower) / sp.closed_loop("tracking", loop)).magnitude2()]
+        whats = [lambda loop, ev: en.spec_forms("tracking", loop, ev(s.upper), True),
+                 lambda loop, ev: en.spec_forms("tracking", loop, ev(s.lower), False)]
     else:
         sides = [np.abs(f / np.abs(ex.freqresp(s.bound, w, dict(prob.constants)))) ** 2]
-        whats = [lambda loop, ev: (sp.closed_loop(s.kind, loop) / ev(s.bound)).magnitude2()]
+        whats = [lambda loop, ev: en.spec_forms(s.kind, loop, ev(s.bound), True)]
     for sample, what in zip(sides, whats):
-        task = rg._Task(model, form, free, lo, hi, rg._enclosure(prob, design, model, free, form, 0.0, what),
-                        "bound", threshold=-np.inf)
+        enclose = en.enclosure(prob, design, model, form, 0.0, what)
         c = 0.5 * (lo + hi)
         r = np.maximum(iv._up(hi - c), iv._up(c - lo))
-        box, mid = task.enclose(lo, hi, True), task.enclose(c, c, False)
-        upper = iv.mean_value_upper(box, mid, r)
         top = np.max(sample[keep])
-        assert upper[0] >= top * (1 - SLACK), (upper, top)
-        assert box.v.re[0][0] <= np.min(sample[keep]) * (1 + SLACK)
+        for box, mid in zip(enclose(lo, hi, True), enclose(c, c, False)):  # every form is an enclosure
+            assert forms.mean_value_upper(box, mid, r)[0] >= top * (1 - SLACK), (type(box), top)
+            assert box.v.re[0][0] <= np.min(sample[keep]) * (1 + SLACK)
 
 
 # ---------------------------------------------------------------- a violation between grid points, and a proof

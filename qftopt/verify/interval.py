@@ -62,7 +62,14 @@ def rneg(a):
 
 
 def _point(a) -> bool:
-    return np.ndim(a[0]) == 0 and np.ndim(a[1]) == 0 and a[0] == a[1]
+    return isinstance(a[0], float) and isinstance(a[1], float) and a[0] == a[1]
+
+
+def _nan_wide(lo, hi):
+    """nan bounds (0 * inf) widen to the whole line; one reduction finds out whether there are any."""
+    if np.isnan(np.min(lo)) or np.isnan(np.max(hi)):
+        return np.where(np.isnan(lo), -INF, lo), np.where(np.isnan(hi), INF, hi)
+    return lo, hi
 
 
 def rmul(a, b):
@@ -71,13 +78,14 @@ def rmul(a, b):
         a, b = b, a
     with np.errstate(invalid="ignore", over="ignore"):
         if _point(b):
-            p1, p2 = a[0] * b[0], a[1] * b[0]
-            lo, hi = np.minimum(p1, p2), np.maximum(p1, p2)
+            x = b[0]
+            lo, hi = (a[0] * x, a[1] * x) if x >= 0 else (a[1] * x, a[0] * x)
         else:
             p1, p2, p3, p4 = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
             lo = np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))
             hi = np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))
-    return _dn(np.where(np.isnan(lo), -INF, lo)), _up(np.where(np.isnan(hi), INF, hi))
+    lo, hi = _nan_wide(lo, hi)
+    return _dn(lo), _up(hi)
 
 
 def rsqr(a):
@@ -170,11 +178,12 @@ def _gadd(a, b):
 class Dual:
     """A value over the box (:class:`CI`, shape (B,)) and its derivatives over the box (CI, (n_vars, B)) or None (0)."""
 
-    __slots__ = ("g", "v")
+    __slots__ = ("_abs2", "_logd", "g", "v")
     __array_ufunc__ = None
 
     def __init__(self, v: CI, g: CI | None = None):
         self.v, self.g = v, g
+        self._abs2 = self._logd = None  # computed once: a factor is shared by the forms of one enclosure
 
     @staticmethod
     def lift(x) -> Dual:
@@ -217,19 +226,31 @@ class Dual:
 
     def abs2(self) -> Dual:
         """|f|^2, a real Dual: d|f|^2 = 2 Re(conj(f) df)."""
-        if self.g is None:
-            return Dual(self.v.abs2())
-        t = rmul(self.v.re, self.g.re)
-        if self.v.im is not None and self.g.im is not None:
-            t = radd(t, rmul(self.v.im, self.g.im))
-        return Dual(self.v.abs2(), CI((2.0 * t[0], 2.0 * t[1])))
+        if self._abs2 is None:
+            if self.g is None:
+                self._abs2 = Dual(self.v.abs2())
+            else:
+                t = rmul(self.v.re, self.g.re)
+                if self.v.im is not None and self.g.im is not None:
+                    t = radd(t, rmul(self.v.im, self.g.im))
+                self._abs2 = Dual(self.v.abs2(), CI((2.0 * t[0], 2.0 * t[1])))
+        return self._abs2
+
+    def log_derivative(self) -> CI | None:
+        """f'/f over the box, (n_vars, B) complex; None without derivatives."""
+        if self._logd is None and self.g is not None:
+            self._logd = self.g * self.v.recip()
+        return self._logd
 
 
 class Context:
-    """The frequency coordinate t of a batch of boxes (a :class:`Dual`) and its powers, computed once."""
+    """The frequency coordinate t of a batch of boxes (a :class:`Dual`, or a :class:`qftopt.verify.jet.Jet`) and
+    its powers, computed once; ``lift`` makes a number of t's type."""
 
-    def __init__(self, t: Dual, cancel: bool = True):
+    def __init__(self, t: Dual, cancel: bool = True, normalize: bool = False):
         self.t, self.cancel = t, cancel  # cancel: common factors of numerator and denominator (see Lau)
+        self.normalize = normalize  # sums factor out their lowest-order monomial term (see Lau)
+        self.lift = type(t).lift
         self._pow = {0: None, 1: t}
 
     def tpow(self, p: int) -> Dual | None:
@@ -253,6 +274,18 @@ def _prod(factors) -> Dual | None:
     return out
 
 
+def _nonzero(factors) -> bool:
+    """Every factor's enclosure excludes 0 in every box (so that a sum may be divided by a product of them)."""
+    for f in factors:
+        re, im = f.v.re, f.v.im
+        away = (re[0] > 0) | (re[1] < 0)
+        if im is not None:
+            away = away | (im[0] > 0) | (im[1] < 0)
+        if not np.all(away):
+            return False
+    return True
+
+
 def _minus(a: tuple, b: tuple) -> tuple:
     """The factors of ``a`` less one occurrence of each factor of ``b`` (the same object)."""
     out = list(a)
@@ -274,35 +307,42 @@ class Lau:
     cancelled common factor (an integrator against a zero at the origin) is a closed-loop pole all the same.
     """
 
-    __slots__ = ("ctx", "d", "k", "n")
+    __slots__ = ("ctx", "d", "k", "mono", "n")
     __array_ufunc__ = None
 
-    def __init__(self, k: int, n: tuple, d: tuple, ctx: Context):
+    def __init__(self, k: int, n: tuple, d: tuple, ctx: Context, mono: bool = False):
         self.k, self.n, self.d, self.ctx = k, n, d, ctx
+        self.mono = mono  # a product of variables and numbers only (no sum among its factors)
 
     @staticmethod
     def of(x: Dual, ctx: Context, k: int = 0) -> Lau:
-        return Lau(k, (x,), (), ctx)
+        return Lau(k, (x,), (), ctx, True)
 
     def lift(self, x) -> Lau:
         if isinstance(x, Lau):
             return x
-        return Lau(0, () if x == 1 else (Dual.lift(x),), (), self.ctx)
+        return Lau(0, () if x == 1 else (self.ctx.lift(x),), (), self.ctx, True)
 
     def __add__(self, o):
         if not isinstance(o, Lau) and o == 0:  # s - 0: keep the power of t (an integrator) split off
             return self
         o = self.lift(o)
+        if self.ctx.normalize:
+            x, y = (self, o) if o.k < self.k or (o.k == self.k and (o.mono or not self.mono)) else (o, self)
+            if y.mono and (y.n or y.d) and _nonzero(y.n + y.d):  # y (1 + x/y), the ratio a value of its own
+                return y * Lau.of(self.ctx.lift(1.0) + (x / y).value(), self.ctx)
         m = min(self.k, o.k)
         a = _times(_prod(self.n + _minus(o.d, self.d)), self.ctx.tpow(self.k - m))
         b = _times(_prod(o.n + _minus(self.d, o.d)), self.ctx.tpow(o.k - m))
-        a, b = Dual.lift(1.0) if a is None else a, 1.0 if b is None else b
+        a, b = self.ctx.lift(1.0) if a is None else a, 1.0 if b is None else b
         return Lau(m, (a + b,), self.d + _minus(o.d, self.d), self.ctx)
 
     __radd__ = __add__
 
     def __neg__(self):
-        n = (-self.n[0],) + self.n[1:] if self.n else (Dual.lift(-1.0),)
+        if self.mono:  # a factor -1, so that every factor keeps its identity (and cancels)
+            return Lau(self.k, (self.ctx.lift(-1.0),) + self.n, self.d, self.ctx, True)
+        n = (-self.n[0],) + self.n[1:] if self.n else (self.ctx.lift(-1.0),)
         return Lau(self.k, n, self.d, self.ctx)
 
     def __sub__(self, o):
@@ -311,20 +351,20 @@ class Lau:
     def __rsub__(self, o):
         return self.lift(o) - self
 
-    def _ratio(self, k: int, n: tuple, d: tuple) -> Lau:
+    def _ratio(self, k: int, n: tuple, d: tuple, mono: bool) -> Lau:
         if not self.ctx.cancel:
-            return Lau(k, n, d, self.ctx)
-        return Lau(k, _minus(n, d), _minus(d, n), self.ctx)
+            return Lau(k, n, d, self.ctx, mono)
+        return Lau(k, _minus(n, d), _minus(d, n), self.ctx, mono)
 
     def __mul__(self, o):
         o = self.lift(o)
-        return self._ratio(self.k + o.k, self.n + o.n, self.d + o.d)
+        return self._ratio(self.k + o.k, self.n + o.n, self.d + o.d, self.mono and o.mono)
 
     __rmul__ = __mul__
 
     def __truediv__(self, o):
         o = self.lift(o)
-        return self._ratio(self.k - o.k, self.n + o.d, self.d + o.n)
+        return self._ratio(self.k - o.k, self.n + o.d, self.d + o.n, self.mono and o.mono)
 
     def __rtruediv__(self, o):
         return self.lift(o) / self
@@ -336,7 +376,7 @@ class Lau:
 
     def numerator(self) -> Dual:
         """prod(n) as a :class:`Dual` (1 for none)."""
-        return _prod(self.n) or Dual.lift(1.0)
+        return _prod(self.n) or self.ctx.lift(1.0)
 
     def value(self) -> Dual:
         """t^k prod(n) / prod(d) as a complex :class:`Dual`."""
@@ -351,7 +391,7 @@ class Lau:
 
     def magnitude2(self) -> Dual:
         """|t^k prod(n) / prod(d)|^2 as a real :class:`Dual`, factor by factor; unbounded where a d factor holds 0."""
-        g = _prod(f.abs2() for f in self.n) or Dual.lift(1.0)
+        g = _prod(f.abs2() for f in self.n) or self.ctx.lift(1.0)
         if self.d:
             g = g / _prod(f.abs2() for f in self.d)
         if self.k > 0:
@@ -375,11 +415,11 @@ def frequency(form: str, ctx: Context, sigma: float = 0.0) -> Lau:
     """
     t = ctx.t
     if form == "low" and sigma == 0.0:
-        return Lau.of(Dual.lift(1j), ctx, 1)
+        return Lau.of(ctx.lift(1j), ctx, 1)
     if form in ("low", "plain"):
         return Lau.of(t * 1j - sigma, ctx)
     if form == "high":
-        return Lau.of(Dual.lift(1j) - t * sigma if sigma else Dual.lift(1j), ctx, -1)
+        return Lau.of(ctx.lift(1j) - t * sigma if sigma else ctx.lift(1j), ctx, -1)
     raise ValueError(f"unknown form {form!r}")
 
 
@@ -405,58 +445,3 @@ def tf_value(tf, s: Lau) -> Lau:
     for p in tf.poles:
         out = out / (s - complex(p))
     return out
-
-
-def mean_value_upper(box: Dual, centre: Dual, radius: np.ndarray) -> np.ndarray:
-    """Upper bound of a real function over each box: min(natural, f(c) + sum_i |f_i'(X)| r_i), shape (B,).
-
-    ``box``: the function over the boxes with derivatives; ``centre``: over the centre points (zero-width
-    boxes); ``radius``: (n_vars, B), max(hi - c, c - lo) rounded up.
-    """
-    natural = box.v.re[1]
-    if box.g is None:
-        return natural
-    slope = np.maximum(np.abs(box.g.re[0]), np.abs(box.g.re[1]))
-    with np.errstate(invalid="ignore", over="ignore"):
-        terms = _up(slope * radius)
-        n = radius.shape[0]
-        mv = _up(_up(centre.v.re[1] + np.sum(terms, axis=0)) * (1.0 + 4 * n * np.finfo(float).eps))
-    mv = np.where(np.isnan(mv), INF, mv)
-    return np.minimum(natural, mv)
-
-
-def smear(box: Dual, radius: np.ndarray) -> np.ndarray:
-    """|f_i'(X)| r_i per variable, (n_vars, B): how much each coordinate widens the enclosure."""
-    if box.g is None:
-        return np.zeros_like(radius)
-    slope = np.maximum(np.abs(box.g.re[0]), np.abs(box.g.re[1]))
-    if box.g.im is not None:
-        slope = np.maximum(slope, np.maximum(np.abs(box.g.im[0]), np.abs(box.g.im[1])))
-    with np.errstate(invalid="ignore", over="ignore"):
-        x = slope * radius
-    return np.where(np.isnan(x), INF, x)
-
-
-def mean_value_complex(box: Dual, centre: Dual, radius: np.ndarray) -> CI:
-    """The complex rectangle f(c) + sum_i f_i'(X) [-r_i, r_i], intersected with the natural enclosure f(X)."""
-    out = box.v
-    if box.g is None:
-        return out
-    n = radius.shape[0]
-
-    def part(c, g, nat):
-        if g is None:
-            return nat
-        slope = np.maximum(np.abs(g[0]), np.abs(g[1]))
-        with np.errstate(invalid="ignore", over="ignore"):
-            w = _up(_up(np.sum(_up(slope * radius), axis=0)) * (1.0 + 4 * n * np.finfo(float).eps))
-            lo, hi = _dn(c[0] - w), _up(c[1] + w)
-        lo, hi = np.where(np.isnan(lo), -INF, lo), np.where(np.isnan(hi), INF, hi)
-        return np.maximum(lo, nat[0]), np.minimum(hi, nat[1])
-
-    zero = (np.zeros_like(radius[0]), np.zeros_like(radius[0]))
-    re = part(centre.v.re, box.g.re, box.v.re)
-    c_im = zero if centre.v.im is None else centre.v.im
-    nat_im = zero if box.v.im is None else box.v.im
-    im = part(c_im, box.g.im, nat_im) if box.g.im is not None or box.v.im is not None else None
-    return CI(re, im)

@@ -1,0 +1,287 @@
+"""What the interval proof bounds: per spec (or closed-loop stability), plant model and frequency form, the
+enclosures of the function over boxes, the NumPy check at the boxes' centres, and the initial boxes.
+
+Specs: |h|^2 <= threshold with h = f / bound (upper sides) or bound / f (the tracking's lower side), f the
+spec's :func:`qftopt.qft.specs.closed_loop`. Two *forms* enclose the same |h|^2, and a box is proved by either:
+
+* direct: the Lau value of h, factor by factor (:meth:`qftopt.verify.interval.Lau.magnitude2`);
+* complement: f = Y (1 - S) with S = 1/(1 + L) and Y = f / (L S), an exact identity of rational functions, whose
+  Lau factors cancel with L's (tracking: Y = F / H; robust stability: Y = 1). Then
+  |h|^2 = |Y / bound|^2 |1 - S|^2 (or its reciprocal for the lower side), where |1 - S|^2 = (1 - Re S)^2 + (Im S)^2
+  is taken from the enclosure of S itself. Below crossover S is small, so the enclosure's absolute error is
+  small there, where the direct form's relative error (the plant in the numerator and in 1 + L) is not: with
+  integral action T, T_U and T_L tend to 1 as w -> 0, and only this form sees the sign of what is left.
+
+Both come from the one ``closed_loop`` formula: Y is that formula divided by L S in the Lau arithmetic, no second
+copy of a spec. Closed-loop stability: the zero exclusion of the characteristic polynomial on Re s = -min_decay
+up to Omega, and |L| < 1 above it (:mod:`qftopt.verify.rigorous`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..problem import expr as ex
+from ..problem.model import Problem
+from ..qft import family as fam
+from ..qft import specs as sp
+from . import bnb, forms, jet
+from . import boxsearch as bx
+from . import disc as dc
+from . import interval as iv
+from .interval import INF, _dn, _up
+
+COMPLEMENT = ("tracking", "stability")  # kinds whose closed loop is Y L S with Y free of the plant
+
+
+@dataclass(frozen=True)
+class Key:
+    """One branch and bound: ``job`` indexes problem.specs (len(specs): closed-loop stability); ``side``: 0 or 1
+    (tracking: upper, lower; stability: the characteristic polynomial, the tail)."""
+
+    job: int
+    model: int
+    form: str
+    side: int
+
+
+@dataclass(frozen=True)
+class Methods:
+    """Which techniques the proof uses (all by default; the benchmark turns them off for its 'before' column)."""
+
+    complement: bool = True
+    reduce: bool = True
+    discs: bool = True
+    taylor: bool = True
+    variants: tuple = (False, True)  # the loop as written, and with its sums normalized (see interval.Lau)
+
+
+ALL = Methods()
+
+
+def free(problem: Problem, model: int) -> list:
+    """The model's parameters with min < max: the box's coordinates, before t."""
+    return [p for p in problem.parameters if p.name in problem.plants[model].parameters and p.min < p.max]
+
+
+def enclosure(problem: Problem, design, model: int, form: str, sigma: float, what: Callable,
+              disturbance: bool = False, cancel: bool = True, variants: tuple = (False,)) -> Callable:
+    """(lo, hi, grad) -> what(loop, ev): the loop of ``model`` over the boxes, in the interval backend.
+
+    grad: True (a :class:`~qftopt.verify.interval.Dual` with derivatives in every coordinate), False (values only) or
+    "jet" (a :class:`~qftopt.verify.jet.Jet`: value and two derivatives in t).
+    variants: the ``normalize`` flags of :class:`~qftopt.verify.interval.Context` to evaluate the loop with; with more
+    than one, ``what`` returns a tuple of forms and the tuples are joined (the same forms, once per variant).
+    """
+    m = problem.plants[model]
+    names = free(problem, model)
+
+    def run(lo, hi, grad):
+        xs = jet.variables(lo, hi) if grad == "jet" else iv.variables(lo, hi, grad)
+        out = ()
+        for normalize in variants:
+            ctx = iv.Context(xs[-1], cancel, normalize)
+            s = iv.frequency(form, ctx, sigma)
+            const = lambda v, ctx=ctx: iv.Lau.of(ctx.lift(v), ctx)
+            env = {k: const(v) for k, v in problem.constants.items()}
+            env.update({p.name: const(p.nominal if p.min == p.max else p.min) for p in problem.parameters})
+            env.update({p.name: iv.Lau.of(xs[j], ctx) for j, p in enumerate(names)})
+            ev = lambda e, s=s, env=env, const=const: ex.evaluate(e, s, env, exp=iv.no_exp, num=const)
+            loop = sp.Loop(P=ev(m.tf), G=iv.tf_value(design.controller, s), F=iv.tf_value(design.prefilter, s),
+                           H=ev(problem.sensor), Pd=ev(m.disturbance) if disturbance else None)
+            res = what(loop, ev)
+            if len(variants) == 1:
+                return res
+            out += res
+        return out
+
+    return run
+
+
+def spec_forms(kind: str, loop: sp.Loop, bound, upper: bool, methods: Methods = ALL) -> tuple:
+    """Enclosures of |f / bound|^2 (``upper``) or |bound / f|^2, f = closed_loop(kind, loop): a tuple of real Duals.
+
+    Forms: direct; complement (kinds in COMPLEMENT); the ratio forms |X|^2 / |1 + L|^2 and |Y|^2 / |1 + 1/L|^2 with
+    X = f / S, from the disc of L (natural, without derivatives); and the log-derivative forms of both, whose
+    derivatives d log|h|^2 = 2 Re(d log X - T d log L) (or 2 Re(d log Y + S d log L)) take L's factors one by one.
+    """
+    f = sp.closed_loop(kind, loop)
+    h = f / bound if upper else bound / f
+    out = [h.magnitude2()]
+    y = f / (loop.L * loop.S) if kind in COMPLEMENT else None
+    if methods.complement and y is not None:
+        q = (1.0 - loop.S.value()).abs2()
+        out.append((y / bound).magnitude2() * q if upper else (bound / y).magnitude2() / q)
+    if not methods.discs or isinstance(loop.L.ctx.t, jet.Jet):  # the Taylor form takes the first two
+        return tuple(out)
+    x = f / loop.S
+    d = dc.of_lau(loop.L)
+    one_l, one_inv = _return_differences(loop.L, d)
+    out.append(_ratio_form(x, bound, one_l, upper))
+    if y is not None:
+        out.append(_ratio_form(y, bound, one_inv, upper))
+    value = iv.CI((np.min([o.v.re[0] for o in out], axis=0), np.min([o.v.re[1] for o in out], axis=0)))
+    lam = _log_derivative(loop.L)
+    if lam is None:  # at the centres (no derivatives): the forms' best value, for the mean-value form's f(c)
+        return (*out, forms.LogDual(value), *((forms.LogDual(value),) if y is not None else ()))
+    s_disc = _smaller((1.0 + d).recip(), dc.Disc.of(loop.S.value().v))
+    out.append(_log_form(value, x / bound, -(1.0 - s_disc), lam, upper))
+    if y is not None:
+        out.append(_log_form(value, y / bound, s_disc, lam, upper))
+    return tuple(out)
+
+
+def _log_form(value: iv.CI, z, factor: dc.Disc, lam_l: iv.CI, upper: bool) -> forms.LogDual:
+    """|h|^2 with h = z g(L) (``upper``; 1 / h otherwise), d log g = factor d log L: derivatives 2 Re(d log h)."""
+    lam = _log_derivative(z)
+    part = factor * dc.Disc.of(lam_l)
+    with np.errstate(invalid="ignore"):
+        lo, hi = _dn(part.c.real - part.r), _up(part.c.real + part.r)
+    if lam is not None:
+        lo, hi = iv.radd((lo, hi), lam.re)
+    if not upper:
+        lo, hi = -hi, -lo
+    with np.errstate(invalid="ignore"):
+        lo, hi = np.where(np.isnan(lo), -INF, 2 * lo), np.where(np.isnan(hi), INF, 2 * hi)
+    return forms.LogDual(value, iv.CI((lo, hi)))
+
+
+def _log_derivative(x) -> iv.CI | None:
+    """d log x / d(coordinates) of a Lau value, (n_vars, B) complex: sum of f'/f over its factors (and k t'/t)."""
+    out = None
+    terms = [(f, 1) for f in x.n] + [(f, -1) for f in x.d] + ([(x.ctx.t, x.k)] if x.k else [])
+    for f, k in terms:
+        term = f.log_derivative()
+        if term is None:
+            continue
+        term = term if k == 1 else term * float(k)
+        out = term if out is None else out + term
+    return out
+
+
+def _smaller(a: dc.Disc, b: dc.Disc) -> dc.Disc:
+    keep = a.r <= b.r
+    return dc.Disc(np.where(keep, a.c, b.c), np.where(keep, a.r, b.r))
+
+
+def _ratio_form(x, bound, den: tuple, upper: bool) -> iv.Dual:
+    """|x / bound|^2 / den^2 (``upper``) or |bound / x|^2 den^2 as a real Dual without derivatives; ``den``: bounds."""
+    if upper:
+        m = (x / bound).magnitude2().v.re[1]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            hi = np.where(den[0] > 0, _up(m / _dn(den[0] * den[0])), INF)
+    else:
+        m = (bound / x).magnitude2().v.re[1]
+        with np.errstate(invalid="ignore", over="ignore"):
+            hi = _up(m * _up(den[1] * den[1]))
+    hi = np.where(np.isnan(hi), INF, hi)
+    return iv.Dual(iv.CI((np.zeros_like(hi), hi)))
+
+
+def _return_differences(L, d: dc.Disc) -> tuple[tuple, tuple]:
+    """Bounds (lo, hi) of |1 + L| and of |1 + 1/L| over each box: from the disc of L, and from |L| alone."""
+    r2 = L.magnitude2().v.re
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        r_lo, r_hi = _dn(np.sqrt(np.maximum(r2[0], 0.0))), _up(np.sqrt(r2[1]))
+        r_lo = np.maximum(r_lo, 0.0)
+        i_lo, i_hi = _dn(1.0 / r_hi), np.where(r_lo > 0, _up(1.0 / r_lo), INF)
+        a_lo, a_hi = (1.0 + d).modulus()
+        b_lo, b_hi = (1.0 + d.recip()).modulus()
+        one_l = (np.maximum.reduce([a_lo, _dn(1.0 - r_hi), _dn(r_lo - 1.0)]), np.minimum(a_hi, _up(1.0 + r_hi)))
+        one_inv = (np.maximum.reduce([b_lo, _dn(1.0 - i_hi), _dn(i_lo - 1.0)]), np.minimum(b_hi, _up(1.0 + i_hi)))
+    clean = lambda b: (np.where(np.isnan(b[0]), 0.0, b[0]), np.where(np.isnan(b[1]), INF, b[1]))
+    return clean(one_l), clean(one_inv)
+
+
+def keys(problem: Problem) -> list[Key]:
+    out = []
+    top = float(problem.grid.check[-1])
+    for i, spec in enumerate(problem.specs):
+        a, b = float(spec.min_frequency), float(spec.max_frequency)
+        omega = b if np.isfinite(b) else max(top, a)
+        forms = (["low"] if a < omega else []) + (["high"] if not np.isfinite(b) else [])
+        sides = (0, 1) if spec.kind == "tracking" else (0,)
+        out += [Key(i, k, f, side) for k in range(len(problem.plants)) for f in forms for side in sides]
+    n = len(problem.specs)
+    out += [Key(n, k, f, side) for k in range(len(problem.plants)) for f, side in (("plain", 0), ("high", 1))]
+    return out
+
+
+def build(problem: Problem, design, key: Key, methods: Methods = ALL) -> bnb.Task:
+    """The branch and bound's task for ``key``, with its initial boxes."""
+    top = float(problem.grid.check[-1])
+    names = free(problem, key.model)
+    spacing = tuple("log" if p.spacing == "log" else "lin" for p in names) + ("log",)
+    unit = np.array([[p.min, p.max] for p in names] + [[float(problem.grid.check[0]), top]]).reshape(-1, 2)
+    if key.job == len(problem.specs):
+        return _stability(problem, design, key, names, spacing, unit, top)
+    spec = problem.specs[key.job]
+    a, b = float(spec.min_frequency), float(spec.max_frequency)
+    omega = b if np.isfinite(b) else max(top, a)
+    edges = _low_edges(a, omega) if key.form == "low" else np.array([0.0, 1.0 / max(a, omega)])
+    dist = spec.kind == "disturbance"
+    if spec.kind == "tracking":
+        thr = iv._dn(10.0 ** (bnb.TOLERANCE / 10))
+        upper, expr = key.side == 0, spec.upper if key.side == 0 else spec.lower
+    else:
+        thr, upper, expr = iv._dn((1.0 + bnb.TOLERANCE) ** 2), True, spec.bound
+    what = lambda loop, ev: spec_forms(spec.kind, loop, ev(expr), upper, methods)
+    responses = bx.Responses.of(design)
+
+    def violated(c):
+        w = bnb.omega(key.form, c[-1])
+        f = bx.points_family(problem, np.full(w.size, key.model), {p.name: c[j] for j, p in enumerate(names)})
+        return bx.excess(spec, bx.pair_loop(f, responses, w, dist), w, problem.constants), w
+
+    enclose = enclosure(problem, design, key.model, key.form, 0.0, what, dist, variants=methods.variants)
+    task = bnb.Task(key.model, key.form, spacing, unit, *_boxes(names, edges), None, enclose, "bound", thr, violated,
+                    methods.reduce, (lambda lo, hi: enclose(lo, hi, "jet")) if methods.taylor else None)
+    return _with_volume(task)
+
+
+def _stability(problem, design, key, names, spacing, unit, top) -> bnb.Task:
+    sigma = float(problem.grid.min_decay)
+
+    def unstable(c):
+        f = bx.points_family(problem, np.full(c.shape[1], key.model), {p.name: c[j] for j, p in enumerate(names)})
+        poles = fam.closed_loop_poles(f, design.controller)
+        re = np.where(np.isnan(poles.real), -np.inf, poles.real)
+        j = np.argmax(re, axis=1)
+        rows = np.arange(re.shape[0])
+        return re[rows, j] + sigma, np.abs(poles[rows, j].imag)  # > 0: a pole right of -sigma
+
+    if key.side == 0:
+        chi = enclosure(problem, design, key.model, "plain", sigma, lambda loop, ev: (1.0 + loop.L).numerator(),
+                        cancel=False)
+        task = bnb.Task(key.model, "plain", spacing, unit, *_boxes(names, _low_edges(0.0, top)), None, chi, "zero",
+                        violated=unstable)
+    else:
+        tail = enclosure(problem, design, key.model, "high", sigma, lambda loop, ev: (loop.L.magnitude2(),),
+                         cancel=False)
+        task = bnb.Task(key.model, "high", spacing, unit, *_boxes(names, np.array([0.0, 1.0 / top])), None, tail,
+                        "bound", iv._dn(1.0))
+    return _with_volume(task)
+
+
+def _with_volume(task: bnb.Task) -> bnb.Task:
+    task.vol = bnb.volume(task, task.lo, task.hi)
+    return task
+
+
+def _boxes(names: list, t_edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The full parameter box once per frequency interval [t_edges[i], t_edges[i+1]]."""
+    n = t_edges.size - 1
+    lo = np.array([[p.min] * n for p in names] + [t_edges[:-1].tolist()]).reshape(len(names) + 1, n)
+    hi = np.array([[p.max] * n for p in names] + [t_edges[1:].tolist()]).reshape(len(names) + 1, n)
+    return lo, hi
+
+
+def _low_edges(a: float, b: float) -> np.ndarray:
+    """[a, b] cut at the decades in between (and at b / 1e3 when a = 0)."""
+    start = a if a > 0 else b / 1e3
+    inner = 10.0 ** np.arange(np.ceil(np.log10(start)), np.floor(np.log10(b)) + 1)
+    inner = inner[(inner > start) & (inner < b)]
+    return np.unique(np.concatenate([[a], [start] if a == 0 else [], inner, [b]]))
