@@ -72,7 +72,7 @@ def test_the_plant_enclosure_contains_every_numpy_sample(which, seed, lw, dw, fo
     free, lo, hi = _box(prob, model, rng.random(n_free), rng.random(n_free) * width, lw, dw, form)
     enclose = en.enclosure(prob, dz.Design(dz.TF.one(), dz.TF.one()), model, form, 0.0,
                            lambda loop, ev: loop.P.value())
-    P = enclose(lo, hi, True).v
+    P = enclose(lo, hi, True)[0].v
     values, w = _samples(free, lo, hi, form, 200, rng)
     env = {**{k: np.asarray(v) for k, v in prob.constants.items()}, **{p.name: p.nominal for p in prob.parameters},
            **values}
@@ -123,7 +123,7 @@ def test_the_spec_bound_is_above_every_numpy_sample(spec, which, seed, lw, dw, f
         c = 0.5 * (lo + hi)
         r = np.maximum(iv._up(hi - c), iv._up(c - lo))
         top = np.max(sample[keep])
-        for box, mid in zip(enclose(lo, hi, True), enclose(c, c, False)):  # every form is an enclosure
+        for box, mid in zip(*enclose(lo, hi, True)):  # every form is an enclosure
             assert forms.mean_value_upper(box, mid, r)[0] >= top * (1 - SLACK), (type(box), top)
             assert box.v.re[0][0] <= np.min(sample[keep]) * (1 + SLACK)
 

@@ -133,12 +133,13 @@ def run(task: Task, budget: float, max_boxes: float = np.inf, progress: Callable
                 return Result(boxes, c[:, j], float(e[j]), float(w[j]), *left, reduced=reduced)
         r = np.maximum(iv._up(hi - c), iv._up(c - lo))
         with np.errstate(all="ignore"):
-            box = task.enclose(lo, hi, True)
-            mid = task.enclose(c, c, False)
+            box, mid = task.enclose(lo, hi, True)
         if task.test == "bound":
+            hints = [b for b in box if isinstance(b, forms.Hint) and b.g is not None]
+            box, mid = [b for b in box if not isinstance(b, forms.Hint)], [m for m in mid if not isinstance(m, forms.Hint)]
             upper = np.stack([forms.mean_value_upper(b, m, r) for b, m in zip(box, mid)])
             done = np.min(upper, axis=0) <= task.threshold
-            smear = _smear(box, upper, r)
+            smear = _smear(box, upper, r, hints)
             if task.taylor is not None and not np.all(done):
                 done[~done] = _taylor(task, lo[:, ~done], hi[:, ~done]) <= task.threshold
         else:
@@ -183,13 +184,20 @@ def _taylor(task: Task, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.min([jet.taylor_upper(a, b, lo[-1], hi[-1]) for a, b in zip(f0, box)], axis=0)
 
 
-def _smear(box: tuple, upper: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """The smear (n_vars, B) of the form with derivatives whose bound is lowest (zeros if no form has any)."""
+def _smear(box: list, upper: np.ndarray, r: np.ndarray, hints: list) -> np.ndarray:
+    """The smear (n_vars, B) of the form with derivatives whose bound is lowest; where every bound is infinite, that
+    of the hints (the factors whose enclosure holds 0), if any; zeros if no form has derivatives."""
     graded = [i for i, b in enumerate(box) if b.g is not None]
     if not graded:
         return np.zeros_like(r)
     best = np.argmin(upper[graded], axis=0)
-    return np.stack([forms.smear(box[i], r) for i in graded])[best, :, np.arange(best.size)].T
+    out = np.stack([forms.smear(box[i], r) for i in graded])[best, :, np.arange(best.size)].T
+    if hints:
+        lost = ~np.any(np.isfinite(upper), axis=0)
+        if np.any(lost):
+            hint = np.max([forms.smear(h, r) for h in hints], axis=0)
+            out[:, lost] = hint[:, lost]
+    return out
 
 
 def _pop(queue: deque, take: int):

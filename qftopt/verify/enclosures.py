@@ -56,7 +56,7 @@ class Methods:
     reduce: bool = True
     discs: bool = True
     taylor: bool = True
-    variants: tuple = (False, True)  # the loop as written, and with its sums normalized (see interval.Lau)
+    variants: tuple = (None, "low")  # the loop as written, and with its sums normalized (see interval.Lau)
 
 
 ALL = Methods()
@@ -68,37 +68,70 @@ def free(problem: Problem, model: int) -> list:
 
 
 def enclosure(problem: Problem, design, model: int, form: str, sigma: float, what: Callable,
-              disturbance: bool = False, cancel: bool = True, variants: tuple = (False,)) -> Callable:
+              disturbance: bool = False, cancel: bool = True, variants: tuple = (None,)) -> Callable:
     """(lo, hi, grad) -> what(loop, ev): the loop of ``model`` over the boxes, in the interval backend.
 
-    grad: True (a :class:`~qftopt.verify.interval.Dual` with derivatives in every coordinate), False (values only) or
-    "jet" (a :class:`~qftopt.verify.jet.Jet`: value and two derivatives in t).
-    variants: the ``normalize`` flags of :class:`~qftopt.verify.interval.Context` to evaluate the loop with; with more
+    grad: True (a :class:`~qftopt.verify.interval.Dual` with derivatives in every coordinate: returns the pair
+    (over the boxes, at their centres)), False (values only) or "jet" (a :class:`~qftopt.verify.jet.Jet`: value and
+    two derivatives in t). With derivatives, every sum factor of the loop (a polynomial of the plant, 1 + L) takes
+    the mean-value form about the centre, intersected with its natural enclosure: a parameter that appears in
+    several of its terms (the pump's C and m in its cubic, whose terms cancel at the hydraulic resonance) widens
+    it only to second order. The centre's run goes first and records the factors in the order they are made.
+    variants: the ``normalize`` modes of :class:`~qftopt.verify.interval.Context` to evaluate the loop with; with more
     than one, ``what`` returns a tuple of forms and the tuples are joined (the same forms, once per variant).
     """
     m = problem.plants[model]
     names = free(problem, model)
 
+    def once(xs, normalize, hook):
+        ctx = iv.Context(xs[-1], cancel, normalize, hook)
+        s = iv.frequency(form, ctx, sigma)
+        const = lambda v: iv.Lau.of(ctx.lift(v), ctx)
+        env = {k: const(v) for k, v in problem.constants.items()}
+        env.update({p.name: const(p.nominal if p.min == p.max else p.min) for p in problem.parameters})
+        env.update({p.name: iv.Lau.of(xs[j], ctx) for j, p in enumerate(names)})
+        ev = lambda e: ex.evaluate(e, s, env, exp=iv.no_exp, num=const)
+        loop = sp.Loop(P=ev(m.tf), G=iv.tf_value(design.controller, s), F=iv.tf_value(design.prefilter, s),
+                       H=ev(problem.sensor), Pd=ev(m.disturbance) if disturbance else None)
+        return what(loop, ev)
+
+    def join(parts):
+        return parts[0] if len(variants) == 1 else tuple(f for part in parts for f in part)
+
     def run(lo, hi, grad):
-        xs = jet.variables(lo, hi) if grad == "jet" else iv.variables(lo, hi, grad)
-        out = ()
-        for normalize in variants:
-            ctx = iv.Context(xs[-1], cancel, normalize)
-            s = iv.frequency(form, ctx, sigma)
-            const = lambda v, ctx=ctx: iv.Lau.of(ctx.lift(v), ctx)
-            env = {k: const(v) for k, v in problem.constants.items()}
-            env.update({p.name: const(p.nominal if p.min == p.max else p.min) for p in problem.parameters})
-            env.update({p.name: iv.Lau.of(xs[j], ctx) for j, p in enumerate(names)})
-            ev = lambda e, s=s, env=env, const=const: ex.evaluate(e, s, env, exp=iv.no_exp, num=const)
-            loop = sp.Loop(P=ev(m.tf), G=iv.tf_value(design.controller, s), F=iv.tf_value(design.prefilter, s),
-                           H=ev(problem.sensor), Pd=ev(m.disturbance) if disturbance else None)
-            res = what(loop, ev)
-            if len(variants) == 1:
-                return res
-            out += res
-        return out
+        if grad is not True:
+            xs = jet.variables(lo, hi) if grad == "jet" else iv.variables(lo, hi, False)
+            return join([once(xs, v, None) for v in variants])
+        c = 0.5 * (lo + hi)
+        r = np.maximum(_up(hi - c), _up(c - lo))
+        xc, xs = iv.variables(c, c, False), iv.variables(lo, hi, True)
+        box, mid = [], []
+        for v in variants:
+            trace = _Trace(r)
+            mid.append(once(xc, v, trace.record))
+            box.append(once(xs, v, trace.tighten))
+        return join(box), join(mid)
 
     return run
+
+
+class _Trace:
+    """The sum factors of the centres' run, in order, for the mean-value form of the same factors over the boxes."""
+
+    def __init__(self, r: np.ndarray):
+        self.r, self.items, self.i = r, [], 0
+
+    def record(self, f, how):
+        self.items.append((how, f))
+        return f
+
+    def tighten(self, f, how):
+        if self.i is None or self.i >= len(self.items) or self.items[self.i][0] != how or f.g is None:
+            self.i = None  # the runs took different paths (a normalization that the box's zeros forbid): stop
+            return f
+        centre = self.items[self.i][1]
+        self.i += 1
+        return iv.Dual(forms.mean_value_complex(f, centre, self.r), f.g)
 
 
 def spec_forms(kind: str, loop: sp.Loop, bound, upper: bool, methods: Methods = ALL) -> tuple:
@@ -110,13 +143,16 @@ def spec_forms(kind: str, loop: sp.Loop, bound, upper: bool, methods: Methods = 
     """
     f = sp.closed_loop(kind, loop)
     h = f / bound if upper else bound / f
-    out = [h.magnitude2()]
     y = f / (loop.L * loop.S) if kind in COMPLEMENT else None
+    out = [h.magnitude2()]
     if methods.complement and y is not None:
         q = (1.0 - loop.S.value()).abs2()
         out.append((y / bound).magnitude2() * q if upper else (bound / y).magnitude2() / q)
-    if not methods.discs or isinstance(loop.L.ctx.t, jet.Jet):  # the Taylor form takes the first two
+    if isinstance(loop.L.ctx.t, jet.Jet):  # the Taylor form: these two
         return tuple(out)
+    hints = tuple(forms.Hint(d.v, d.g) for d in loop.S.d)  # 1 + L's numerator: where it holds 0, split by it
+    if not methods.discs:
+        return (*out, *hints)
     x = f / loop.S
     d = dc.of_lau(loop.L)
     one_l, one_inv = _return_differences(loop.L, d)
@@ -126,12 +162,12 @@ def spec_forms(kind: str, loop: sp.Loop, bound, upper: bool, methods: Methods = 
     value = iv.CI((np.min([o.v.re[0] for o in out], axis=0), np.min([o.v.re[1] for o in out], axis=0)))
     lam = _log_derivative(loop.L)
     if lam is None:  # at the centres (no derivatives): the forms' best value, for the mean-value form's f(c)
-        return (*out, forms.LogDual(value), *((forms.LogDual(value),) if y is not None else ()))
+        return (*out, *(forms.LogDual(value) for _ in range(1 + (y is not None))), *hints)
     s_disc = _smaller((1.0 + d).recip(), dc.Disc.of(loop.S.value().v))
     out.append(_log_form(value, x / bound, -(1.0 - s_disc), lam, upper))
     if y is not None:
         out.append(_log_form(value, y / bound, s_disc, lam, upper))
-    return tuple(out)
+    return (*out, *hints)
 
 
 def _log_form(value: iv.CI, z, factor: dc.Disc, lam_l: iv.CI, upper: bool) -> forms.LogDual:

@@ -36,6 +36,13 @@ def mean_value_upper(box: Dual, centre: Dual, radius: np.ndarray) -> np.ndarray:
     return np.minimum(natural, mv)
 
 
+class Hint(Dual):
+    """Not a bound: a factor (complex, with derivatives) whose enclosure may hold 0 and make the forms unbounded, e.g.
+    1 + L's numerator near a resonance of the plant. Its smear chooses the split of a box that no form bounds."""
+
+    __slots__ = ()
+
+
 class LogDual(Dual):
     """A positive real function f whose ``g`` encloses the derivatives of log f (not of f) over the box.
 

@@ -247,9 +247,10 @@ class Context:
     """The frequency coordinate t of a batch of boxes (a :class:`Dual`, or a :class:`qftopt.verify.jet.Jet`) and
     its powers, computed once; ``lift`` makes a number of t's type."""
 
-    def __init__(self, t: Dual, cancel: bool = True, normalize: bool = False):
+    def __init__(self, t: Dual, cancel: bool = True, normalize: str | None = None, hook=None):
         self.t, self.cancel = t, cancel  # cancel: common factors of numerator and denominator (see Lau)
-        self.normalize = normalize  # sums factor out their lowest-order monomial term (see Lau)
+        self.normalize = normalize  # "low", "high": sums factor out their lowest- or highest-order term (see Lau)
+        self.hook = hook  # (factor, how) -> factor: sees (and may tighten) each new sum factor, in order
         self.lift = type(t).lift
         self._pow = {0: None, 1: t}
 
@@ -328,14 +329,18 @@ class Lau:
             return self
         o = self.lift(o)
         if self.ctx.normalize:
-            x, y = (self, o) if o.k < self.k or (o.k == self.k and (o.mono or not self.mono)) else (o, self)
+            low = (o.k < self.k) if self.ctx.normalize == "low" else (o.k > self.k)
+            x, y = (self, o) if low or (o.k == self.k and (o.mono or not self.mono)) else (o, self)
             if y.mono and (y.n or y.d) and _nonzero(y.n + y.d):  # y (1 + x/y), the ratio a value of its own
-                return y * Lau.of(self.ctx.lift(1.0) + (x / y).value(), self.ctx)
+                return y * Lau.of(self._sum(self.ctx.lift(1.0) + (x / y).value(), 1), self.ctx)
         m = min(self.k, o.k)
         a = _times(_prod(self.n + _minus(o.d, self.d)), self.ctx.tpow(self.k - m))
         b = _times(_prod(o.n + _minus(self.d, o.d)), self.ctx.tpow(o.k - m))
         a, b = self.ctx.lift(1.0) if a is None else a, 1.0 if b is None else b
-        return Lau(m, (a + b,), self.d + _minus(o.d, self.d), self.ctx)
+        return Lau(m, (self._sum(a + b, 0),), self.d + _minus(o.d, self.d), self.ctx)
+
+    def _sum(self, f, how: int):
+        return f if self.ctx.hook is None else self.ctx.hook(f, how)
 
     __radd__ = __add__
 
