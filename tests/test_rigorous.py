@@ -30,6 +30,7 @@ PROBLEMS = {name: pb.load(ROOT / "problems" / f"{name}.toml") for name in ("pump
                                                                            "mass_spring")}
 MODELS = [(name, k) for name, p in PROBLEMS.items() for k in range(len(p.plants))]
 SLACK = 1e-9  # relative: the NumPy samples carry their own rounding (~1e-15); the boxes are far wider
+BUDGET = 200_000  # boxes per branch and bound: the proofs below end by a box count (or sooner), never by the clock
 
 
 def _box(prob, model, u_lo, u_width, lw, dw, form):
@@ -119,11 +120,13 @@ def test_the_spec_bound_is_above_every_numpy_sample(spec, which, seed, lw, dw, f
         sides = [np.abs(f / np.abs(ex.freqresp(s.bound, w, dict(prob.constants)))) ** 2]
         whats = [lambda loop, ev: en.spec_forms(s.kind, loop, ev(s.bound), True)]
     for sample, what in zip(sides, whats):
-        enclose = en.enclosure(prob, design, model, form, 0.0, what)
+        enclose = en.enclosure(prob, design, model, form, 0.0, what, variants=(None, "low", "high"))
         c = 0.5 * (lo + hi)
         r = np.maximum(iv._up(hi - c), iv._up(c - lo))
         top = np.max(sample[keep])
-        for box, mid in zip(*enclose(lo, hi, True)):  # every form is an enclosure
+        for box, mid in zip(*enclose(lo, hi, True)):  # every form is an enclosure (a hint is a factor, not a bound)
+            if isinstance(box, forms.Hint):
+                continue
             assert forms.mean_value_upper(box, mid, r)[0] >= top * (1 - SLACK), (type(box), top)
             assert box.v.re[0][0] <= np.min(sample[keep]) * (1 + SLACK)
 
@@ -141,7 +144,7 @@ def test_rigorous_finds_the_interior_violation_that_the_grid_misses(resonance):
     prob = resonance_problem(float(np.sqrt(grid_worst * true_worst)))
     design = dz.reference(prob)
     assert verify.certify(prob, design, box=False).ok  # the grid passes
-    report = rg.prove(prob, design, time_limit=10.0)
+    report = rg.prove(prob, design, time_limit=np.inf, max_boxes=BUDGET)
     (o,) = report.specs
     assert o.status == "violated" and not report.ok
     p = o.point
@@ -155,7 +158,7 @@ def test_a_violation_just_above_the_bound_is_never_proved(resonance):
     """The bound 1e-5 below the true worst: only a sliver of the box x band violates, and it must be found."""
     _, true_worst, wn_star, w_star = resonance
     prob = resonance_problem(true_worst * (1 - 1e-5))
-    report = rg.prove(prob, dz.reference(prob), time_limit=20.0)
+    report = rg.prove(prob, dz.reference(prob), time_limit=np.inf, max_boxes=BUDGET)
     o = report.specs[0]
     assert o.status == "violated"
     assert o.point["parameters"]["wn"] == pytest.approx(wn_star, rel=0.02)
@@ -166,7 +169,7 @@ def test_rigorous_proves_what_dense_sampling_confirms(resonance):
     _, true_worst, _, _ = resonance
     bound = 1.03 * true_worst
     prob = resonance_problem(bound)
-    report = rg.prove(prob, dz.reference(prob), time_limit=20.0)
+    report = rg.prove(prob, dz.reference(prob), time_limit=np.inf, max_boxes=BUDGET)
     (o,) = report.specs
     assert o.status == "proved" and o.left == 0.0 and o.boxes > 1
     assert report.stability.status == "proved" and report.ok
@@ -178,7 +181,7 @@ def test_rigorous_proves_what_dense_sampling_confirms(resonance):
 
 def test_rigorous_stability_finds_the_interior_instability():
     prob = unstable_problem(min_frequency=5.0)  # the spec does not look where the closed loop goes unstable
-    report = rg.prove(prob, dz.reference(prob), time_limit=10.0)
+    report = rg.prove(prob, dz.reference(prob), time_limit=np.inf, max_boxes=BUDGET)
     st_ = report.stability
     assert st_.status == "violated" and not report.ok
     assert UNSTABLE[0] < st_.point["parameters"]["q"] < UNSTABLE[1]
@@ -194,28 +197,73 @@ def test_a_cancelled_integrator_is_not_a_proof_of_stability():
         "specs": [{"kind": "sensitivity", "bound": 2.0}], "reference": {"controller": "1/s"}})
     design = dz.reference(prob)
     assert not verify.certify(prob, design).stable
-    report = rg.prove(prob, design, time_limit=5.0)
+    report = rg.prove(prob, design, time_limit=np.inf, max_boxes=BUDGET)
     assert report.stability.status != "proved" and not report.ok
     assert report.specs[0].status == "proved"  # |S| = |(s + 1)/(s + 2)| <= 1: the magnitude itself is fine
 
 
-def test_a_short_time_limit_leaves_an_unresolved_fraction():
+def test_a_box_budget_leaves_an_unresolved_fraction():
+    """A budget of boxes, not of seconds: the same outcome on any machine (issue 19)."""
     prob = PROBLEMS["pump_actuator"]
     design = dz.load(ROOT / "docs" / "designs" / "pump_actuator.json")
-    report = rg.prove(prob, design, time_limit=2.0)
-    assert not report.ok
+    report = rg.prove(prob, design, time_limit=np.inf, max_boxes=60)
+    assert not report.ok and report.max_boxes == 60
     sens = report.specs[2]
-    assert sens.status == "unresolved" and 0 < sens.left <= 1 and sens.where and sens.reason == "time limit reached"
+    assert sens.status == "unresolved" and 0 < sens.left <= 1 and sens.where and sens.reason == "box budget reached"
     assert all(o.status != "violated" for o in report.specs)  # a certified design: nothing is refuted
+    assert all(o.boxes <= 60 * len([k for k in en.keys(prob) if k.job == j]) for j, o in enumerate(report.specs))
 
 
 def test_a_delay_plant_is_unresolved_with_its_reason():
     prob = pb.from_dict({
         "name": "delay", "plants": [{"name": "P", "tf": "exp(-0.1*s)/(s + 1)"}], "grid": {"design": [0.1, 1.0]},
         "specs": [{"kind": "sensitivity", "bound": 2.0}], "reference": {"controller": "0.5"}})
-    report = rg.prove(prob, dz.reference(prob), time_limit=2.0)
+    report = rg.prove(prob, dz.reference(prob), time_limit=np.inf, max_boxes=BUDGET)
     assert report.specs[0].status == "unresolved" and "delay" in report.specs[0].reason
     assert report.stability.status != "proved"
+
+
+# ---------------------------------------------------------------- a margin that vanishes as w -> 0
+# P = k / (s (s + 1)) with G = F = H = 1: T = k / (s^2 + s + k), so |T|^2 = 1 + w^2 (2k - 1) / k^2 + O(w^4), and
+# T_U = (s + 1) / (s/b + 1) has |T_U|^2 = 1 + w^2 (1 - 1/b^2) + O(w^4): T, T_U and T_L all tend to 1, and the margin
+# of |T| <= |T_U| vanishes as w -> 0. With k in [2, 4] and b = 10 the w^2 coefficient of |T/T_U|^2 is at most
+# 3/4 - 0.99 < 0 (k = 2); with k down to 0.8 and b = 2 it is 1 - 1/4 > 0 near k = 1: violated at low frequency.
+def _vanishing(k_min, b):
+    return pb.from_dict({
+        "name": "vanishing", "parameters": {"k": {"min": k_min, "max": 4.0}},
+        "plants": [{"name": "P", "tf": "k/(s*(s + 1))"}], "grid": {"design": [0.1, 1.0]},
+        "specs": [{"kind": "tracking", "upper": f"(s + 1)/(s/{b} + 1)", "lower": "1/(s + 1)", "max_frequency": 0.5}],
+        "reference": {"controller": "1"}})
+
+
+def _vanishing_ratio(k, w, b):
+    """max over the grid of |T / T_U| and min of |T / T_L|, typed here."""
+    s = 1j * w
+    t = k / (s * s + s + k)
+    return np.max(np.abs(t * (s / b + 1) / (s + 1))), np.min(np.abs(t * (s + 1)))
+
+
+def test_a_margin_that_vanishes_at_zero_frequency_is_proved():
+    k, w = np.linspace(2.0, 4.0, 801)[:, None], np.geomspace(1e-6, 0.5, 4001)[None, :]
+    upper, lower = _vanishing_ratio(k, w, 10.0)
+    assert upper <= 1.0 and lower >= 1.0  # dense sampling: it holds, with nothing to spare at w -> 0
+    prob = _vanishing(2.0, 10.0)
+    report = rg.prove(prob, dz.reference(prob), time_limit=np.inf, max_boxes=20_000)
+    assert report.ok and report.specs[0].status == "proved"
+    plain = en.Methods(complement=False, reduce=False, discs=False, taylor=False, variants=(None,))
+    before = rg.prove(prob, dz.reference(prob), time_limit=np.inf, max_boxes=20_000, methods=plain)
+    assert before.specs[0].status == "unresolved" and before.specs[0].left > 0  # what the plain enclosure cannot do
+
+
+def test_a_margin_that_turns_at_zero_frequency_is_refuted():
+    prob = _vanishing(0.8, 2.0)
+    report = rg.prove(prob, dz.reference(prob), time_limit=np.inf, max_boxes=20_000)
+    o = report.specs[0]
+    assert o.status == "violated"
+    k, w = o.point["parameters"]["k"], o.point["frequency"]
+    upper, lower = _vanishing_ratio(np.array([[k]]), np.array([[w]]), 2.0)
+    assert w <= 0.5 and o.point["excess"] == pytest.approx(20 * np.log10(max(upper, 1 / lower)), rel=1e-9)
+    assert o.point["excess"] > 1e-9
 
 
 # ---------------------------------------------------------------- the command line
@@ -260,3 +308,56 @@ def test_cli_rigorous_bad_flags(tmp_path, capsys, args, message):
     assert main(["check", _write(tmp_path, 2.0), *args]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+# ---------------------------------------------------------------- worker processes
+SPAWNED = """
+import json, multiprocessing as mp, sys
+import numpy as np
+if __name__ == "__main__":
+    mp.set_start_method("spawn")
+    from qftopt.problem import loader as pb
+    from qftopt.lti import design as dz
+    from qftopt.synth import parallel
+    from qftopt.verify import rigorous as rg
+    prob = pb.load(sys.argv[1])
+    report = rg.prove(prob, dz.reference(prob), np.inf, max_boxes=20000, jobs=2, pmap=parallel.pmap)
+    print(json.dumps({"method": mp.get_start_method(),
+                      "specs": [[o.status, o.boxes, o.left] for o in [*report.specs, report.stability]]}))
+"""
+VANISHING_TOML = """
+name = "vanishing"
+[parameters]
+k = { min = 2.0, max = 4.0 }
+[[plants]]
+name = "P"
+tf = "k/(s*(s + 1))"
+[grid]
+design = [0.1, 1.0]
+[[specs]]
+kind = "tracking"
+upper = "(s + 1)/(s/10.0 + 1)"
+lower = "1/(s + 1)"
+max_frequency = 0.5
+[reference]
+controller = "1"
+"""
+
+
+def test_the_proof_on_two_spawned_workers_matches_the_serial_proof(tmp_path):
+    """Workers under spawn (macOS, Windows) rebuild their enclosures from the problem and the design they are sent."""
+    import json
+    import subprocess
+    import sys
+
+    script, problem = tmp_path / "spawned.py", tmp_path / "vanishing.toml"
+    script.write_text(SPAWNED, encoding="utf-8")
+    problem.write_text(VANISHING_TOML, encoding="utf-8")
+    done = subprocess.run([sys.executable, str(script), str(problem)], capture_output=True, text=True, cwd=tmp_path,
+                          timeout=600, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    spawned = json.loads(done.stdout.strip().splitlines()[-1])
+    prob = pb.load(problem)
+    serial = rg.prove(prob, dz.reference(prob), np.inf, max_boxes=20000)
+    assert spawned["method"] == "spawn" and serial.ok
+    assert spawned["specs"] == [[o.status, o.boxes, o.left] for o in [*serial.specs, serial.stability]]

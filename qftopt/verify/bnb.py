@@ -41,6 +41,8 @@ SPLIT_AT_ZERO = 1.0 / 16
 # enclosure): |1 + L| holds 0 over a wide frequency interval long before over a wide parameter one. On the pump's
 # P1 sensitivity, 20 s left 43 % of the volume at 8 decades, 1.5 % at 0.25 and none at 0.05.
 FREQUENCY_UNIT = 0.05
+MAX_LEVELS = 3  # a box splits into at most 2^3 parts at once
+TAYLOR_NEAR = 1e-3  # the Taylor form at t = 0 is tried on boxes whose centre is this near the bound (dB or relative)
 
 
 @dataclass
@@ -124,6 +126,7 @@ def run(task: Task, budget: float, max_boxes: float = np.inf, progress: Callable
         n_open -= lo.shape[1]
         boxes += lo.shape[1]
         c = 0.5 * (lo + hi)
+        e = np.zeros(lo.shape[1])
         if task.violated is not None:
             with np.errstate(all="ignore"):
                 e, w = task.violated(c)
@@ -141,7 +144,9 @@ def run(task: Task, budget: float, max_boxes: float = np.inf, progress: Callable
             done = np.min(upper, axis=0) <= task.threshold
             smear = _smear(box, upper, r, hints)
             if task.taylor is not None and not np.all(done):
-                done[~done] = _taylor(task, lo[:, ~done], hi[:, ~done]) <= task.threshold
+                near = ~done & (e > -TAYLOR_NEAR)  # a vanishing margin: the others cannot show its sign
+                if np.any(near):
+                    done[near] = _taylor(task, lo[:, near], hi[:, near]) <= task.threshold
         else:
             rect = forms.mean_value_complex(box, mid, r)
             im = (np.zeros_like(c[0]), np.zeros_like(c[0])) if rect.im is None else rect.im
@@ -159,12 +164,13 @@ def run(task: Task, budget: float, max_boxes: float = np.inf, progress: Callable
                 reduced += int(face.sum())
                 lo, hi, vol, smear = lo[:, ~face], hi[:, ~face], vol[~face], smear[:, ~face]
         if lo.shape[1]:
-            a, b, va, vb, flat = _split(task, lo, hi, vol, smear)
-            if np.any(flat):
-                stuck.append((lo[:, flat], hi[:, flat], vol[flat]))
-            queue.append((np.concatenate([a[0], b[0]], axis=1), np.concatenate([a[1], b[1]], axis=1),
-                          np.concatenate([va, vb])))
-            n_open += 2 * a[0].shape[1]
+            # few boxes open: a batch of them costs as much as a full one, so split each into more parts at once
+            levels = int(np.clip(np.log2(BATCH / max(n_open + lo.shape[1], 1)), 1, MAX_LEVELS))
+            (p_lo, p_hi, p_vol), flat = _split(task, lo, hi, vol, smear, levels)
+            if flat[2].size:
+                stuck.append(flat)
+            queue.append((p_lo, p_hi, p_vol))
+            n_open += p_vol.size
         now = time.perf_counter()
         if progress is not None and now - shown > 0.25:
             shown = now
@@ -225,18 +231,43 @@ def _concat(queue, *extra):
             np.concatenate([q[2] for q in parts]))
 
 
-def _split(task: Task, lo, hi, vol, smear):
-    """Halve each box in its coordinate of largest smear (widest relative width if the enclosure is unbounded).
+def _split(task: Task, lo, hi, vol, smear, levels: int = 1):
+    """Halve each box in its coordinate of largest smear (widest relative width if the enclosure is unbounded), and
+    the halves again in the next coordinates, ``levels`` times: 2^levels parts.
 
     Relative width: a parameter's share of its range in its own spacing; frequency: decades / FREQUENCY_UNIT.
-    Returns the two halves, their volumes, and the mask of boxes that no split makes smaller (kept out).
+    Returns the parts (lo, hi, vol), and the boxes that no split makes smaller (kept out).
     """
-    n, m = lo.shape
     rel = extents(task, lo, hi)
     with np.errstate(divide="ignore", invalid="ignore"):
         rel[-1] = np.where(lo[-1] > 0, np.log10(hi[-1] / lo[-1]) / FREQUENCY_UNIT, np.where(hi[-1] > 0, np.inf, 0.0))
     finite = np.all(np.isfinite(smear), axis=0) & (np.max(smear, axis=0) > 0)
-    axis = np.where(finite, np.argmax(np.where(np.isfinite(smear), smear, 0.0), axis=0), np.argmax(rel, axis=0))
+    score = np.where(finite, np.where(np.isfinite(smear), smear, 0.0), rel)
+    order = np.argsort(-score, axis=0, kind="stable")  # (n_vars, m): each box's coordinates, best first
+    width = np.take_along_axis(score, order, axis=0) > 0
+    flat = ~width[0]
+    parts = [(lo[:, ~flat], hi[:, ~flat], vol[~flat], order[:, ~flat], width[:, ~flat])]
+    for level in range(min(levels, lo.shape[0])):
+        nxt = []
+        for p_lo, p_hi, p_vol, p_order, p_width in parts:
+            axis = p_order[level]
+            go = p_width[level]  # a coordinate of zero score (no width) is not split
+            a, b, fa, bad = _halve(task, p_lo, p_hi, axis)
+            go = go & ~bad
+            stay = ~go
+            if np.any(stay):
+                nxt.append((p_lo[:, stay], p_hi[:, stay], p_vol[stay], p_order[:, stay], p_width[:, stay]))
+            for (q_lo, q_hi), f in ((a, fa), (b, 1.0 - fa)):
+                nxt.append((q_lo[:, go], q_hi[:, go], (p_vol * f)[go], p_order[:, go], p_width[:, go]))
+        parts = nxt
+    cat = lambda i, ax: np.concatenate([q[i] for q in parts], axis=ax)
+    return (cat(0, 1), cat(1, 1), cat(2, 0)), (lo[:, flat], hi[:, flat], vol[flat])
+
+
+def _halve(task: Task, lo, hi, axis):
+    """Each box halved in coordinate ``axis`` (B,): the halves, the first one's share of the volume, and the boxes
+    with no float strictly inside (that cannot be halved)."""
+    n, m = lo.shape
     cols = np.arange(m)
     x0, x1 = lo[axis, cols], hi[axis, cols]
     geometric = np.array([s == "log" for s in task.spacing])[axis]
@@ -244,17 +275,15 @@ def _split(task: Task, lo, hi, vol, smear):
         mid = np.where(geometric & (x0 > 0), np.sqrt(x0 * x1), 0.5 * (x0 + x1))
     mid = np.where((axis == n - 1) & (x0 == 0), x1 * SPLIT_AT_ZERO, mid)
     mid = np.clip(mid, x0, x1)
-    flat = (mid <= x0) | (mid >= x1)  # no float strictly inside: the box cannot be made smaller
-    a_lo, a_hi, b_lo, b_hi = lo.copy(), hi.copy(), lo.copy(), hi.copy()
+    bad = (mid <= x0) | (mid >= x1)
+    a_lo, a_hi, b_lo, b_hi = lo, hi.copy(), lo.copy(), hi
     a_hi[axis, cols] = mid
     b_lo[axis, cols] = mid
     ext = extents(task, lo, hi)[axis, cols]
     ea = extents(task, a_lo, a_hi)[axis, cols]
     with np.errstate(divide="ignore", invalid="ignore"):
-        fa = np.where(ext > 0, ea / ext, 0.5)
-    fa = np.clip(fa, 0.0, 1.0)
-    ok = ~flat
-    return ((a_lo[:, ok], a_hi[:, ok]), (b_lo[:, ok], b_hi[:, ok]), (vol * fa)[ok], (vol * (1 - fa))[ok], flat)
+        fa = np.clip(np.where(ext > 0, ea / ext, 0.5), 0.0, 1.0)
+    return (a_lo, a_hi), (b_lo, b_hi), fa, bad
 
 
 def report_progress(name: str, model: str, form: str, budget: float) -> Callable:

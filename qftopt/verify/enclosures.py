@@ -57,6 +57,8 @@ class Methods:
     discs: bool = True
     taylor: bool = True
     variants: tuple = (None, "low")  # the loop as written, and with its sums normalized (see interval.Lau)
+    tighten: bool = True  # the mean-value form of each sum factor (see enclosure)
+    hints: bool = True  # a box that no form bounds splits by the smear of 1 + L's numerator
 
 
 ALL = Methods()
@@ -68,7 +70,8 @@ def free(problem: Problem, model: int) -> list:
 
 
 def enclosure(problem: Problem, design, model: int, form: str, sigma: float, what: Callable,
-              disturbance: bool = False, cancel: bool = True, variants: tuple = (None,)) -> Callable:
+              disturbance: bool = False, cancel: bool = True, variants: tuple = (None,),
+              tighten: bool = True) -> Callable:
     """(lo, hi, grad) -> what(loop, ev): the loop of ``model`` over the boxes, in the interval backend.
 
     grad: True (a :class:`~qftopt.verify.interval.Dual` with derivatives in every coordinate: returns the pair
@@ -108,8 +111,8 @@ def enclosure(problem: Problem, design, model: int, form: str, sigma: float, wha
         box, mid = [], []
         for v in variants:
             trace = _Trace(r)
-            mid.append(once(xc, v, trace.record))
-            box.append(once(xs, v, trace.tighten))
+            mid.append(once(xc, v, trace.record if tighten else None))
+            box.append(once(xs, v, trace.tighten if tighten else None))
         return join(box), join(mid)
 
     return run
@@ -150,7 +153,7 @@ def spec_forms(kind: str, loop: sp.Loop, bound, upper: bool, methods: Methods = 
         out.append((y / bound).magnitude2() * q if upper else (bound / y).magnitude2() / q)
     if isinstance(loop.L.ctx.t, jet.Jet):  # the Taylor form: these two
         return tuple(out)
-    hints = tuple(forms.Hint(d.v, d.g) for d in loop.S.d)  # 1 + L's numerator: where it holds 0, split by it
+    hints = tuple(forms.Hint(d.v, d.g) for d in loop.S.d) if methods.hints else ()  # 1 + L's numerator: split by it
     if not methods.discs:
         return (*out, *hints)
     x = f / loop.S
@@ -253,7 +256,7 @@ def build(problem: Problem, design, key: Key, methods: Methods = ALL) -> bnb.Tas
     spacing = tuple("log" if p.spacing == "log" else "lin" for p in names) + ("log",)
     unit = np.array([[p.min, p.max] for p in names] + [[float(problem.grid.check[0]), top]]).reshape(-1, 2)
     if key.job == len(problem.specs):
-        return _stability(problem, design, key, names, spacing, unit, top)
+        return _stability(problem, design, key, names, spacing, unit, top, methods)
     spec = problem.specs[key.job]
     a, b = float(spec.min_frequency), float(spec.max_frequency)
     omega = b if np.isfinite(b) else max(top, a)
@@ -272,13 +275,26 @@ def build(problem: Problem, design, key: Key, methods: Methods = ALL) -> bnb.Tas
         f = bx.points_family(problem, np.full(w.size, key.model), {p.name: c[j] for j, p in enumerate(names)})
         return bx.excess(spec, bx.pair_loop(f, responses, w, dist), w, problem.constants), w
 
-    enclose = enclosure(problem, design, key.model, key.form, 0.0, what, dist, variants=methods.variants)
+    enclose = enclosure(problem, design, key.model, key.form, 0.0, what, dist, variants=methods.variants,
+                        tighten=methods.tighten)
+    vanishing = methods.taylor and edges[0] == 0 and _vanishing(names, violated, unit)
+    taylor = (lambda lo, hi: enclose(lo, hi, "jet")) if vanishing else None
     task = bnb.Task(key.model, key.form, spacing, unit, *_boxes(names, edges), None, enclose, "bound", thr, violated,
-                    methods.reduce, (lambda lo, hi: enclose(lo, hi, "jet")) if methods.taylor else None)
+                    methods.reduce, taylor)
     return _with_volume(task)
 
 
-def _stability(problem, design, key, names, spacing, unit, top) -> bnb.Task:
+def _vanishing(names: list, violated: Callable, unit: np.ndarray) -> bool:
+    """Whether the nominal plant's excess at t -> 0 (w -> 0, or infinity in the high form) is within
+    ``bnb.TAYLOR_NEAR`` of the bound: a margin that vanishes there, for the Taylor form at t = 0."""
+    t = 1e-6 * min(unit[-1][0], 1.0 / unit[-1][1])
+    c = np.array([[p.nominal] for p in names] + [[t]])
+    with np.errstate(all="ignore"):
+        e = violated(c)[0][0]
+    return bool(e > -bnb.TAYLOR_NEAR)
+
+
+def _stability(problem, design, key, names, spacing, unit, top, methods) -> bnb.Task:
     sigma = float(problem.grid.min_decay)
 
     def unstable(c):
@@ -291,12 +307,12 @@ def _stability(problem, design, key, names, spacing, unit, top) -> bnb.Task:
 
     if key.side == 0:
         chi = enclosure(problem, design, key.model, "plain", sigma, lambda loop, ev: (1.0 + loop.L).numerator(),
-                        cancel=False)
+                        cancel=False, tighten=methods.tighten)
         task = bnb.Task(key.model, "plain", spacing, unit, *_boxes(names, _low_edges(0.0, top)), None, chi, "zero",
                         violated=unstable)
     else:
         tail = enclosure(problem, design, key.model, "high", sigma, lambda loop, ev: (loop.L.magnitude2(),),
-                         cancel=False)
+                         cancel=False, tighten=methods.tighten)
         task = bnb.Task(key.model, "high", spacing, unit, *_boxes(names, np.array([0.0, 1.0 / top])), None, tail,
                         "bound", iv._dn(1.0))
     return _with_volume(task)

@@ -41,12 +41,22 @@ class Unsupported(ValueError):
     """The expression needs an operation the interval backend does not enclose (a delay, a fractional power)."""
 
 
-def _dn(x):
-    return np.nextafter(x, -INF)
+_EPS = np.finfo(float).eps  # 2^-52
+_TINY = 5e-324  # the smallest subnormal
 
 
 def _up(x):
-    return np.nextafter(x, INF)
+    """An upper bound of the exact result z of one IEEE operation (+ - * / sqrt) that rounded to x.
+
+    |z - x| <= ulp(x) / 2 <= |x| 2^-53, or half the subnormal spacing; x + (|x| eps + tiny) rounds to at least
+    x + ulp(x). Arithmetic (not numpy.nextafter, seven times slower): the bound is an ulp wider at most. The step is
+    capped so that an infinite x stays itself (not inf - inf)."""
+    return x + (np.minimum(np.abs(x) * _EPS, 1e300) + _TINY)
+
+
+def _dn(x):
+    """A lower bound, as :func:`_up`."""
+    return x - (np.minimum(np.abs(x) * _EPS, 1e300) + _TINY)
 
 
 def radd(a, b):

@@ -27,23 +27,24 @@ depend continuously on the parameters of a connected box, so no member has a roo
 one member's poles are computed in floating point (the certificate's), and the report says so.
 
 Scheduling: every (spec, model, side, frequency form) is one branch and bound. In a pass each gets an equal
-share of the time left (times ``jobs``, the worker processes that run them side by side,
-:func:`qftopt.synth.parallel.pmap`); the time that proved ones leave goes, in further passes, to the unresolved
-ones, which resume their boxes. Workers get the problem, the design and the boxes as data and rebuild their
-enclosures, so they run under spawn as under fork.
+share of the time left (times ``jobs``, the worker processes that run them side by side through the ``pmap``
+passed in, e.g. :func:`qftopt.synth.parallel.pmap`: verify sits below synth); the time that proved ones leave
+goes, in further passes, to the unresolved ones, which resume their boxes. Workers get the problem, the design
+and the boxes as data and rebuild their enclosures, so they run under spawn as under fork. A budget of boxes
+(``max_boxes``) instead of seconds gives the same result on any machine.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from ..problem.model import Problem
 from ..qft import family as fam
-from ..synth import parallel
 from . import bnb
 from . import enclosures as en
 from . import interval as iv
@@ -95,8 +96,13 @@ class RigorousReport:
         return asdict(self)
 
 
+def _serial(fn: Callable, data, n: int, jobs: int) -> list:
+    return [fn(data, i) for i in range(n)]
+
+
 def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bool = False, *,
-          max_boxes: int | None = None, jobs: int = 1, methods: en.Methods = en.ALL) -> RigorousReport:
+          max_boxes: int | None = None, jobs: int = 1, pmap: Callable | None = None,
+          methods: en.Methods = en.ALL) -> RigorousReport:
     """Prove (or refute, or name what is left of) every spec and the closed-loop stability over the box.
 
     Parameters
@@ -105,7 +111,9 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
     progress : lines on stderr.
     max_boxes : at most this many box evaluations per branch and bound (over all passes): a budget that does not
         depend on the machine's speed, for results that are the same everywhere (with a time limit that is not hit).
-    jobs : worker processes.
+    jobs : worker processes, through ``pmap``.
+    pmap : ``pmap(fn, data, n, jobs) -> [fn(data, i) for i in range(n)]`` on worker processes, e.g.
+        :func:`qftopt.synth.parallel.pmap` (passed in: verify sits below synth); serial if None.
     methods : the techniques used (all by default).
     """
     t0 = time.perf_counter()
@@ -130,7 +138,7 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
         budget = max(left_time, 0.0) * min(jobs, len(order)) / len(order)
         cap = [np.inf if max_boxes is None else max_boxes - used[i] for i in order]
         data = (problem, design, methods, progress, [(keys[i], *boxes[i], budget, cap[j]) for j, i in enumerate(order)])
-        results = parallel.pmap(_search, data, len(order), jobs)
+        results = (pmap or _serial)(_search, data, len(order), jobs)
         for i, res in zip(order, results):
             out = outcomes[keys[i].job]
             if isinstance(res, str):
