@@ -1,4 +1,6 @@
 """Verification of a design over the whole plant box: the sampled certificate, a dense grid plus a
 local search of the box (:mod:`.sampled`, :mod:`.boxsearch`), the interval proof by branch and bound
-(:mod:`.rigorous`, :mod:`.interval`), and closed-loop stability of delay loops (:mod:`.delay`).
+(:mod:`.rigorous`: scheduling and report; :mod:`.bnb`: the branch and bound; :mod:`.enclosures`: what it
+bounds; :mod:`.forms`: mean-value and monotonicity; :mod:`.interval`, :mod:`.laurent`, :mod:`.disc`,
+:mod:`.jet`: the arithmetic), and closed-loop stability of delay loops (:mod:`.delay`).
 """

@@ -127,7 +127,7 @@ class Disc:
 
 
 def of_lau(x) -> Disc:
-    """The disc of a :class:`qftopt.verify.interval.Lau` value t^k prod(n) / prod(d), factor by factor."""
+    """The disc of a :class:`qftopt.verify.laurent.Lau` value t^k prod(n) / prod(d), factor by factor."""
     out = Disc.of(1.0)
     for f in x.n:
         out = out * Disc.of(f.v)

@@ -4,7 +4,7 @@ enclosures of the function over boxes, the NumPy check at the boxes' centres, an
 Specs: |h|^2 <= threshold with h = f / bound (upper sides) or bound / f (the tracking's lower side), f the
 spec's :func:`qftopt.qft.specs.closed_loop`. Two *forms* enclose the same |h|^2, and a box is proved by either:
 
-* direct: the Lau value of h, factor by factor (:meth:`qftopt.verify.interval.Lau.magnitude2`);
+* direct: the Lau value of h, factor by factor (:meth:`qftopt.verify.laurent.Lau.magnitude2`);
 * complement: f = Y (1 - S) with S = 1/(1 + L) and Y = f / (L S), an exact identity of rational functions, whose
   Lau factors cancel with L's (tracking: Y = F / H; robust stability: Y = 1). Then
   |h|^2 = |Y / bound|^2 |1 - S|^2 (or its reciprocal for the lower side), where |1 - S|^2 = (1 - Re S)^2 + (Im S)^2
@@ -32,6 +32,7 @@ from . import bnb, forms, jet
 from . import boxsearch as bx
 from . import disc as dc
 from . import interval as iv
+from . import laurent as lr
 from .interval import INF, _dn, _up
 
 COMPLEMENT = ("tracking", "stability")  # kinds whose closed loop is Y L S with Y free of the plant
@@ -56,7 +57,7 @@ class Methods:
     reduce: bool = True
     discs: bool = True
     taylor: bool = True
-    variants: tuple = (None, "low")  # the loop as written, and with its sums normalized (see interval.Lau)
+    variants: tuple = (None, "low")  # the loop as written, and with its sums normalized (see laurent.Lau)
     tighten: bool = True  # the mean-value form of each sum factor (see enclosure)
     hints: bool = True  # a box that no form bounds splits by the smear of 1 + L's numerator
 
@@ -80,21 +81,21 @@ def enclosure(problem: Problem, design, model: int, form: str, sigma: float, wha
     the mean-value form about the centre, intersected with its natural enclosure: a parameter that appears in
     several of its terms (the pump's C and m in its cubic, whose terms cancel at the hydraulic resonance) widens
     it only to second order. The centre's run goes first and records the factors in the order they are made.
-    variants: the ``normalize`` modes of :class:`~qftopt.verify.interval.Context` to evaluate the loop with; with more
+    variants: the ``normalize`` modes of :class:`~qftopt.verify.laurent.Context` to evaluate the loop with; with more
     than one, ``what`` returns a tuple of forms and the tuples are joined (the same forms, once per variant).
     """
     m = problem.plants[model]
     names = free(problem, model)
 
     def once(xs, normalize, hook):
-        ctx = iv.Context(xs[-1], cancel, normalize, hook)
-        s = iv.frequency(form, ctx, sigma)
-        const = lambda v: iv.Lau.of(ctx.lift(v), ctx)
+        ctx = lr.Context(xs[-1], cancel, normalize, hook)
+        s = lr.frequency(form, ctx, sigma)
+        const = lambda v: lr.Lau.of(ctx.lift(v), ctx)
         env = {k: const(v) for k, v in problem.constants.items()}
         env.update({p.name: const(p.nominal if p.min == p.max else p.min) for p in problem.parameters})
-        env.update({p.name: iv.Lau.of(xs[j], ctx) for j, p in enumerate(names)})
+        env.update({p.name: lr.Lau.of(xs[j], ctx) for j, p in enumerate(names)})
         ev = lambda e: ex.evaluate(e, s, env, exp=iv.no_exp, num=const)
-        loop = sp.Loop(P=ev(m.tf), G=iv.tf_value(design.controller, s), F=iv.tf_value(design.prefilter, s),
+        loop = sp.Loop(P=ev(m.tf), G=lr.tf_value(design.controller, s), F=lr.tf_value(design.prefilter, s),
                        H=ev(problem.sensor), Pd=ev(m.disturbance) if disturbance else None)
         return what(loop, ev)
 
@@ -140,9 +141,10 @@ class _Trace:
 def spec_forms(kind: str, loop: sp.Loop, bound, upper: bool, methods: Methods = ALL) -> tuple:
     """Enclosures of |f / bound|^2 (``upper``) or |bound / f|^2, f = closed_loop(kind, loop): a tuple of real Duals.
 
-    Forms: direct; complement (kinds in COMPLEMENT); the ratio forms |X|^2 / |1 + L|^2 and |Y|^2 / |1 + 1/L|^2 with
-    X = f / S, from the disc of L (natural, without derivatives); and the log-derivative forms of both, whose
+    Forms: direct; complement (kinds in COMPLEMENT); the ratio form |X|^2 / |1 + L|^2 with X = f / S, |1 + L| from the
+    disc of L (natural, without derivatives); and the log-derivative forms of f = X S and of f = Y (1 - S), whose
     derivatives d log|h|^2 = 2 Re(d log X - T d log L) (or 2 Re(d log Y + S d log L)) take L's factors one by one.
+    Then the hints (:class:`qftopt.verify.forms.Hint`): the factors of 1 + L, to split a box that no form bounds.
     """
     f = sp.closed_loop(kind, loop)
     h = f / bound if upper else bound / f
@@ -158,10 +160,7 @@ def spec_forms(kind: str, loop: sp.Loop, bound, upper: bool, methods: Methods = 
         return (*out, *hints)
     x = f / loop.S
     d = dc.of_lau(loop.L)
-    one_l, one_inv = _return_differences(loop.L, d)
-    out.append(_ratio_form(x, bound, one_l, upper))
-    if y is not None:
-        out.append(_ratio_form(y, bound, one_inv, upper))
+    out.append(_ratio_form(x, bound, _return_difference(loop.L, d), upper))  # (|Y|^2 / |1 + 1/L|^2 was never the best on the pump)
     value = iv.CI((np.min([o.v.re[0] for o in out], axis=0), np.min([o.v.re[1] for o in out], axis=0)))
     lam = _log_derivative(loop.L)
     if lam is None:  # at the centres (no derivatives): the forms' best value, for the mean-value form's f(c)
@@ -220,19 +219,14 @@ def _ratio_form(x, bound, den: tuple, upper: bool) -> iv.Dual:
     return iv.Dual(iv.CI((np.zeros_like(hi), hi)))
 
 
-def _return_differences(L, d: dc.Disc) -> tuple[tuple, tuple]:
-    """Bounds (lo, hi) of |1 + L| and of |1 + 1/L| over each box: from the disc of L, and from |L| alone."""
+def _return_difference(L, d: dc.Disc) -> tuple:
+    """Bounds (lo, hi) of |1 + L| over each box: from the disc of L, and from |L| alone (|1 + L| >= |1 - |L||)."""
     r2 = L.magnitude2().v.re
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        r_lo, r_hi = _dn(np.sqrt(np.maximum(r2[0], 0.0))), _up(np.sqrt(r2[1]))
-        r_lo = np.maximum(r_lo, 0.0)
-        i_lo, i_hi = _dn(1.0 / r_hi), np.where(r_lo > 0, _up(1.0 / r_lo), INF)
+        r_lo, r_hi = np.maximum(_dn(np.sqrt(np.maximum(r2[0], 0.0))), 0.0), _up(np.sqrt(r2[1]))
         a_lo, a_hi = (1.0 + d).modulus()
-        b_lo, b_hi = (1.0 + d.recip()).modulus()
-        one_l = (np.maximum.reduce([a_lo, _dn(1.0 - r_hi), _dn(r_lo - 1.0)]), np.minimum(a_hi, _up(1.0 + r_hi)))
-        one_inv = (np.maximum.reduce([b_lo, _dn(1.0 - i_hi), _dn(i_lo - 1.0)]), np.minimum(b_hi, _up(1.0 + i_hi)))
-    clean = lambda b: (np.where(np.isnan(b[0]), 0.0, b[0]), np.where(np.isnan(b[1]), INF, b[1]))
-    return clean(one_l), clean(one_inv)
+        lo, hi = np.maximum.reduce([a_lo, _dn(1.0 - r_hi), _dn(r_lo - 1.0)]), np.minimum(a_hi, _up(1.0 + r_hi))
+    return np.where(np.isnan(lo), 0.0, lo), np.where(np.isnan(hi), INF, hi)
 
 
 def keys(problem: Problem) -> list[Key]:

@@ -2,7 +2,7 @@
 
 A :class:`Jet` holds, over a box, enclosures (:class:`qftopt.verify.interval.CI`) of a function's value and of its
 first and second derivatives with respect to t (the parameters are plain intervals). It runs the same expression
-trees and closed-loop formulas as :class:`qftopt.verify.interval.Dual`, through :class:`~qftopt.verify.interval.Lau`.
+trees and closed-loop formulas as :class:`qftopt.verify.interval.Dual`, through :class:`~qftopt.verify.laurent.Lau`.
 
 What it is for: with integral action a tracking spec's |T / T_U|^2 tends to 1 as w -> 0 for every plant, so the
 margin vanishes there and no enclosure of the value over a box at w = 0 can show it below 1 + tolerance. Taylor's

@@ -10,7 +10,7 @@ a face where the excess is monotone, or split. The time limit (or a budget of bo
 ``unresolved`` and the fraction of the (unit parameter box) x (log frequency over the check band) volume left,
 and the frequencies of the boxes left.
 
-Bands: magnitudes are enclosed as |h|^2 = t^2k |n|^2 / |d|^2 (:class:`qftopt.verify.interval.Lau`). Up to
+Bands: magnitudes are enclosed as |h|^2 = t^2k |n|^2 / |d|^2 (:class:`qftopt.verify.laurent.Lau`). Up to
 Omega (the spec's max_frequency, or the check grid's top for an unbounded band) the coordinate is t = w
 with the integrators split off as powers of t, so a box [0, w1] is bounded where |L| is infinite. Above
 Omega it is t = 1/w on [0, 1/Omega]: the relative degree is a power of t, and t = 0 is w = infinity.
