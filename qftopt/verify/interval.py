@@ -32,21 +32,25 @@ class Unsupported(ValueError):
 
 
 _EPS = np.finfo(float).eps  # 2^-52
-_TINY = 5e-324  # the smallest subnormal
+_TINY = 5e-324  # the smallest subnormal, 2^-1074
+_MAX = np.finfo(float).max
 
 
 def _up(x):
     """An upper bound of the exact result z of one IEEE operation (+ - * / sqrt) that rounded to x.
 
-    |z - x| <= ulp(x) / 2 <= |x| 2^-53, or half the subnormal spacing; x + (|x| eps + tiny) rounds to at least
-    x + ulp(x). Arithmetic (not numpy.nextafter, seven times slower): the bound is an ulp wider at most. The step is
-    capped so that an infinite x stays itself (not inf - inf)."""
-    return x + (np.minimum(np.abs(x) * _EPS, 1e300) + _TINY)
+    Round to nearest: |z - x| <= |x| 2^-53 for a normal x, and at most half the subnormal spacing 2^-1074 below;
+    x + (|x| eps + 2^-1074) rounds to at least the next float above x, which is >= z. Arithmetic, not
+    numpy.nextafter (seven times slower); the bound is an ulp wider at most. The step is capped at 1e300 (above
+    the largest ulp, 2^971) so that x = inf stays inf (not inf - inf), and an overflow to -inf (whose exact z is
+    finite) is raised to -MAX, as nextafter(-inf, inf) would; nan stays nan.
+    """
+    return np.maximum(x + (np.minimum(np.abs(x) * _EPS, 1e300) + _TINY), -_MAX)
 
 
 def _dn(x):
-    """A lower bound, as :func:`_up`."""
-    return x - (np.minimum(np.abs(x) * _EPS, 1e300) + _TINY)
+    """A lower bound, as :func:`_up` (an overflow to +inf is lowered to MAX)."""
+    return np.minimum(x - (np.minimum(np.abs(x) * _EPS, 1e300) + _TINY), _MAX)
 
 
 def radd(a, b):
@@ -233,7 +237,7 @@ class Dual:
                 t = rmul(self.v.re, self.g.re)
                 if self.v.im is not None and self.g.im is not None:
                     t = radd(t, rmul(self.v.im, self.g.im))
-                self._abs2 = Dual(self.v.abs2(), CI((2.0 * t[0], 2.0 * t[1])))
+                self._abs2 = Dual(self.v.abs2(), CI((_dn(2.0 * t[0]), _up(2.0 * t[1]))))  # 2x overflows
         return self._abs2
 
     def log_derivative(self) -> CI | None:

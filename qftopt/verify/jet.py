@@ -124,7 +124,7 @@ def taylor_upper(f0: Jet, box: Jet, t_lo: np.ndarray, t_hi: np.ndarray) -> np.nd
 
     zero = np.zeros_like(t_hi)
     d1 = zero if f0.d1 is None else worst(np.broadcast_to(f0.d1.re[1], t_hi.shape), 1)
-    d2 = zero if box.d2 is None else worst(np.broadcast_to(box.d2.re[1], t_hi.shape), 2) * 0.5
+    d2 = zero if box.d2 is None else _up(worst(np.broadcast_to(box.d2.re[1], t_hi.shape), 2) * 0.5)  # a subnormal's half rounds
     with np.errstate(invalid="ignore", over="ignore"):
         out = _up(_up(f0.v.re[1] + d1) + d2)
     return np.where(np.isnan(out), INF, out)
