@@ -262,7 +262,7 @@ def build(problem: Problem, design, key: Key, methods: Methods = ALL) -> bnb.Tas
     else:
         thr, upper, expr = iv._dn((1.0 + bnb.TOLERANCE) ** 2), True, spec.bound
     what = lambda loop, ev: spec_forms(spec.kind, loop, ev(expr), upper, methods)
-    responses = bx.Responses.of(design)
+    responses = bx.Responses.of(design, problem)
 
     def violated(c):
         w = bnb.omega(key.form, c[-1])

@@ -117,6 +117,8 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
     methods : the techniques used (all by default).
     """
     t0 = time.perf_counter()
+    if problem.sampling is not None:
+        return _sampled_unresolved(problem)
     keys = en.keys(problem)
     outcomes = [Outcome(s.label, s.kind, "unresolved", (float(s.min_frequency), float(s.max_frequency)))
                 for s in problem.specs]
@@ -203,6 +205,19 @@ def _search(data, i: int):
         return str(exc)
     res.seconds = time.perf_counter() - t0
     return res
+
+
+SAMPLED = ("the interval backend has no enclosure of the sampled loop's exp(-jwT) (the hold, the delay and "
+           "Tustin's warping) nor of its discrete closed-loop poles; the sampled certificate (qftopt check) covers it")
+
+
+def _sampled_unresolved(problem: Problem) -> RigorousReport:
+    """A sampled loop ([controller] sample_time): every spec and stability unresolved, with the reason."""
+    band = (0.0, float(problem.sampling.nyquist))
+    specs = [Outcome(s.label, s.kind, "unresolved", (s.min_frequency, min(s.max_frequency, band[1])), left=1.0,
+                     reason=SAMPLED) for s in problem.specs]
+    return RigorousReport(False, specs, Outcome("closed-loop stability", "closed_loop", "unresolved", band, left=1.0,
+                                                reason=SAMPLED), 0.0, 0.0)
 
 
 def _point(problem: Problem, task: bnb.Task, res: bnb.Result) -> dict:
