@@ -12,9 +12,9 @@ stability) it prints one markdown row:
   Taylor form; one process);
 * after: the defaults, on ``--jobs`` processes.
 
-Status, boxes evaluated, seconds (summed over the branch and bounds, so above the wall time with several jobs)
-and the fraction of box x band left. The machine's load is printed with each problem: the timings of a loaded
-machine are not those of an idle one, the box counts are.
+Status, boxes evaluated, processor seconds (summed over the branch and bounds and their worker processes) and the
+fraction of box x band left; per problem, the wall time of the 'after' run and the machine's load at its start:
+the timings of a loaded machine are not those of an idle one (processor seconds and box counts much less so).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def bundled() -> list[tuple[Path, str]]:
 
 def _row(problem, label, o, before) -> str:
     def cell(x):
-        return f"{x.status} | {x.boxes} | {x.seconds:.1f} | {100 * x.left:.3g} %" if x else "- | - | - | -"
+        return f"{x.status} | {x.boxes} | {x.cpu:.1f} | {100 * x.left:.3g} %" if x else "- | - | - | -"
 
     detail = ""
     if o.status == "violated":
@@ -62,6 +62,10 @@ def _row(problem, label, o, before) -> str:
     elif o.status == "unresolved":
         detail = o.reason
     return f"| {problem.name} | {label} | {o.name} | {cell(before)} | {cell(o)} | {detail} |"
+
+
+def _cpu(report) -> float:
+    return sum(o.cpu for o in [*report.specs, report.stability])
 
 
 def main() -> None:
@@ -75,7 +79,7 @@ def main() -> None:
     pairs = [(Path(p), d) for p, d in zip(args.pairs[::2], args.pairs[1::2])] or bundled()
     print(f"after: defaults, {args.jobs} jobs, {args.time_limit:g} s per problem; before: the former enclosure, "
           f"1 job, {args.before_limit:g} s per problem\n")
-    print("| problem | design | spec | before | boxes | s | left | after | boxes | s | left | detail |")
+    print("| problem | design | spec | before | boxes | cpu s | left | after | boxes | cpu s | left | detail |")
     print("|---|---|---|---|---:|---:|---:|---|---:|---:|---:|---|")
     for prob_path, which in pairs:
         problem = pb.load(prob_path)
@@ -95,8 +99,8 @@ def main() -> None:
         for o, b in zip(rows, olds):
             print(_row(problem, label, o, b), flush=True)
         print(f"| {problem.name} | {label} | (all) | {'PROVED' if before and before.ok else ''} | | "
-              f"{before.seconds if before else 0:.1f} | | {'PROVED' if after.ok else 'not proved'} | | {wall:.1f} wall | "
-              f"| load {load:.1f} at the start |", flush=True)
+              f"{_cpu(before) if before else 0:.1f} | | {'PROVED' if after.ok else 'not proved'} | | "
+              f"{_cpu(after):.1f} | | wall {wall:.1f} s, load {load:.1f} at the start |", flush=True)
 
 
 if __name__ == "__main__":

@@ -82,6 +82,7 @@ class Result:
     vol: np.ndarray
     reduced: int = 0  # boxes reduced to a face
     seconds: float = 0.0
+    cpu: float = 0.0  # processor seconds
 
 
 def omega(form: str, t: np.ndarray) -> np.ndarray:

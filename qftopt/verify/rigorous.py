@@ -66,7 +66,8 @@ class Outcome:
     or "unresolved" (``left``: the fraction of the box x band volume not proved; ``where``: per model,
     the frequency range of the boxes left; ``reason``).
     boxes: boxes evaluated; faces: boxes reduced to a face by the monotonicity test; seconds: summed over the
-    branch and bounds (with several jobs, more than the wall time).
+    branch and bounds (with several jobs, more than the wall time); cpu: their processor time (the same work on a
+    loaded machine: seconds grow, cpu much less).
     """
 
     name: str
@@ -80,6 +81,7 @@ class Outcome:
     where: list[str] = field(default_factory=list)
     reason: str = ""
     faces: int = 0
+    cpu: float = 0.0
 
 
 @dataclass
@@ -150,6 +152,7 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
                 continue
             used[i] += res.boxes
             out.boxes, out.faces, out.seconds = out.boxes + res.boxes, out.faces + res.reduced, out.seconds + res.seconds
+            out.cpu += res.cpu
             if res.point is not None and out.status != "violated":
                 out.status, out.point = "violated", _point(problem, tasks[i], res)
                 out.reason = "the NumPy backend exceeds the bound at this point"
@@ -198,12 +201,12 @@ def _search(data, i: int):
     task.lo, task.hi, task.vol = lo, hi, vol
     name = problem.specs[key.job].label if key.job < len(problem.specs) else "closed-loop stability"
     show = bnb.report_progress(name, problem.plants[key.model].name, key.form, budget) if progress else None
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         res = bnb.run(task, budget, cap, show)
     except (iv.Unsupported, fam.NotRational) as exc:
         return str(exc)
-    res.seconds = time.perf_counter() - t0
+    res.seconds, res.cpu = time.perf_counter() - t0, time.process_time() - c0
     return res
 
 
