@@ -46,7 +46,8 @@ class ActuatorParams:
     """Every number of the nonlinear model. Table 1 values first, then the ones the paper does not give.
 
     The Table 1 values are overwritten by :func:`from_problem` with the problem file's [constants]
-    and nominal [parameters]. The defaults of the rest are defended in ``docs/sections/simulate.md``.
+    and nominal [parameters]. The defaults of the rest are defended in ``docs/explanation/simulator.md``
+    (the documentation's page on the simulator).
     """
 
     # --- Table 1 (nominal)
