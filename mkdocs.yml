@@ -22,6 +22,7 @@ hooks:
 
 exclude_docs: |
   hooks.py
+  griffe_docstrings.py
   designs/
 
 markdown_extensions:
@@ -43,6 +44,8 @@ plugins:
           paths: [.]
           options:
             docstring_style: numpy
+            extensions:
+              - docs/griffe_docstrings.py:InlineParameters
             show_source: false
             show_root_heading: true
             show_root_full_path: false
