@@ -17,6 +17,9 @@ theme:
     - content.code.copy
     - search.highlight
 
+extra_css:
+  - stylesheets/extra.css
+
 hooks:
   - docs/hooks.py
 
@@ -27,7 +30,6 @@ exclude_docs: |
 
 markdown_extensions:
   - admonition
-  - attr_list
   - tables
   - toc:
       permalink: true

@@ -17,15 +17,15 @@ WIDTH = 100  # columns of the usage lines, fixed so that the page does not depen
 def problem_fields() -> str:
     """The problem-file reference: one table per TOML table, from :data:`qftopt.problem.fields.FIELDS`.
 
-    The page has its own title, so the generated title line is dropped and the tables keep their ``##``
-    headings.
+    The page has its own title, so the generated title line is dropped, and the tables' ``##`` headings go one
+    level down, under the page's "Every field".
     """
     from qftopt.problem.fields import reference_markdown
 
     lines = reference_markdown().splitlines()
     if lines and lines[0].startswith("# "):
         lines = lines[1:]
-    return "\n".join(lines).strip() + "\n"
+    return "\n".join("#" + line if line.startswith("## ") else line for line in lines).strip() + "\n"
 
 
 def _cell(text: str) -> str:

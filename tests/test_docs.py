@@ -47,12 +47,12 @@ def test_mkdocs_runs_the_hook_and_every_nav_page_exists():
 
 
 def _sections(markdown: str) -> dict[str, list[list[str]]]:
-    """The table rows (lists of cells, the header and rule left out) under each ``##`` heading."""
+    """The table rows (lists of cells, the header and rule left out) under each ``##`` or ``###`` heading."""
     out: dict[str, list[list[str]]] = {}
     title = None
     for line in markdown.splitlines():
-        if line.startswith("## "):
-            title = line[3:].strip()
+        if line.startswith(("## ", "### ")):
+            title = line.split(" ", 1)[1].strip()
             out[title] = []
         elif title is not None and line.startswith("| ") and not line.startswith(("| key |", "| --- |")):
             cells = [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]
