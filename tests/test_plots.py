@@ -42,7 +42,7 @@ def check_axes(fig) -> None:
     assert axes
     has_fig_legend = bool(fig.legends)
     for ax in axes:
-        assert ax.get_title(), "every panel has a title"
+        assert ax.get_title() or ax.get_title(loc="left"), "every panel has a title"
         xl, yl = ax.get_xlabel(), ax.get_ylabel()
         assert "(" in xl and ")" in xl and "(" in yl and ")" in yl, f"labels carry units: {xl!r}, {yl!r}"
         assert any(unit in xl for unit in ("deg", "rad/s")), xl

@@ -190,3 +190,21 @@ def test_a_sampled_step_problem_solves_and_its_discrete_steps_meet_the_numbers()
         t, y = control.step_response(fd * control.feedback(loop, 1), T=np.arange(n) * T)
         y = np.ravel(y)
         assert y.max() <= 1.10 + 1e-6 and np.all(np.abs(y[t >= 2.0 - 1e-9] - 1) <= 0.02 + 1e-6)
+
+
+def test_the_figures_draw_the_loop_as_it_runs():
+    """Well below pi/T the sampled loop is the continuous one delayed by 1.5 samples (hold and computation delay);
+    Tustin's warping and the hold's droop are O((wT)^2)."""
+    from qftopt.studies import figures
+
+    problem = api.load_problem("pump_actuator_sampled")
+    continuous = problem.replace("controller.sample_time", None)
+    design = dz.reference(problem)  # the paper's G (27)
+    family = fam.build(problem)
+    w = np.geomspace(1.0, 10.0, 7)
+    _, sampled = figures._nominal_loop(problem, family, design.controller, w)
+    _, plain = figures._nominal_loop(continuous, fam.build(continuous), design.controller, w)
+    ratio = sampled / plain
+    T = problem.sampling.ts
+    np.testing.assert_allclose(np.angle(ratio), -1.5 * w * T, atol=1e-4)
+    np.testing.assert_allclose(np.abs(ratio), 1.0, atol=1e-4)

@@ -29,7 +29,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="qftopt", description="Robust QFT controller design as a certified nonlinear program.")
+    parser = _Parser(prog="qftopt", description="Robust QFT controller design as a proved nonlinear program.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
         try:

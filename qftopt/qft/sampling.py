@@ -78,6 +78,18 @@ def running(tf: TF, sampling: Sampling | None) -> Callable[[np.ndarray], np.ndar
     return response
 
 
+@dataclass(frozen=True)
+class Running:
+    """A block as it runs (:func:`running`) behind the ``freqresp(w)`` of a :class:`TF`, for code that takes blocks
+    (the figures draw the loop that the certificate checks)."""
+
+    tf: TF
+    sampling: Sampling | None
+
+    def freqresp(self, w) -> np.ndarray:
+        return running(self.tf, self.sampling)(w)
+
+
 def responses(problem: Problem, design) -> tuple[Callable, Callable]:
     """The controller's and the prefilter's responses (callables of w, rad/s) as they run in ``problem``'s loop."""
     return running(design.controller, problem.controller.sampling), running(design.prefilter, problem.prefilter.sampling)

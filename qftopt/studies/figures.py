@@ -15,6 +15,7 @@ from ..problem import expr as ex
 from ..problem.model import Problem
 from ..qft import bounds as qft
 from ..qft import family as fam
+from ..qft import sampling as sm
 from ..qft import specs as sp
 
 FIGURE_FREQUENCIES = (0.5, 1, 2, 5, 10, 20, 50, 100)  # rad/s, when the problem has more than 10
@@ -54,6 +55,8 @@ def closed_loop_frequencies(problem: Problem, worst: tuple[float, ...] = ()) -> 
             below = np.nonzero(low < 0.01 * low[0])[0]
             if below.size:
                 hi = min(hi, max(100 * w[below[0]], max(worst) * 1.5))
+    if problem.sampling is not None:  # a sampled loop is checked, and drawn, up to its Nyquist frequency
+        hi = min(hi, problem.sampling.nyquist)
     return np.geomspace(lo, hi, 400)
 
 
@@ -62,6 +65,10 @@ def _tf(problem: Problem, text: str, name: str) -> TF:
 
 
 def _nominal_loop(problem, family, controller: TF, w):
+    """The nominal loop as it runs (the sampled controller, its hold and delay, up to the Nyquist frequency)."""
+    if problem.sampling is not None:
+        w = w[w <= problem.sampling.nyquist]
+        controller = sm.Running(controller, problem.sampling)
     H = problem.sensor_response(w)
     P0 = family.response(w, rows=np.array([family.nominal]))[0]
     return w, controller.freqresp(w) * P0 * H
@@ -105,6 +112,7 @@ def build_figures(problem: Problem, design: Design, w: np.ndarray, paper: bool =
     progress = progress or (lambda msg: None)
     family = fam.build(problem)
     figs = {}
+    g_run, f_run = (sm.Running(b, problem.sampling) for b in (design.controller, design.prefilter))
     progress(f"{family.size} plants, {w.size} frequencies: templates")
     fig, ax = plots.new_figure(size=(10, 7))
     plots.plot_templates(ax[0, 0], qft.templates(family, w), f"{problem.name}: plant templates at {w.size} "
@@ -146,7 +154,7 @@ def build_figures(problem: Problem, design: Design, w: np.ndarray, paper: bool =
         prefilters.append((f"F(s) = {_describe(design.prefilter)} ({design.name})", design.prefilter))
         fig, axes = plots.new_figure(1, len(prefilters), size=(6.5, 5.5))
         for ax, letter, (label, f) in zip(axes.flat, "abc", prefilters):
-            T = plots.closed_loop_values("tracking", family, design.controller, f, wt)
+            T = plots.closed_loop_values("tracking", family, g_run, sm.Running(f, problem.sampling), wt)
             plots.plot_tracking(ax, wt, T, up, lo, f"({letter}) {label}" if paper else f"{problem.name}: |T| with {label}")
         if paper:
             fig.suptitle(f"{problem.name}: closed-loop frequency responses with G of {design.name} (paper Fig. 8)",
@@ -159,7 +167,7 @@ def build_figures(problem: Problem, design: Design, w: np.ndarray, paper: bool =
     ws = closed_loop_frequencies(problem, tuple(r.at["frequency"] for r in report.specs))
     fig, axes = _grid_of(len(problem.specs))
     for ax, spec, result in zip(axes, problem.specs, report.specs):
-        plots.plot_spec(ax, spec, family, design.controller, design.prefilter, ws, _worst(spec, result, check, design))
+        plots.plot_spec(ax, spec, family, g_run, f_run, ws, _worst(spec, result, check, design))
     fig.suptitle(f"{problem.name}: closed-loop spec functions of {design.name} over {family.size} plants "
                  f"(worst points over {check.size})", fontsize=14)
     figs["spec_functions"] = fig
