@@ -10,6 +10,7 @@ import shlex
 from pathlib import Path
 
 import numpy as np
+
 from qftopt import cli
 from qftopt.cli.options import EXIT
 
@@ -18,14 +19,14 @@ README = (ROOT / "README.md").read_text(encoding="utf-8")
 
 
 def quickstart_file() -> str:
-    match = re.search(r"<!-- quickstart:begin -->\n```toml\n(.*?)```\n<!-- quickstart:end -->", README, re.S)
+    match = re.search(r"<!-- quickstart:begin -->\n```toml\n(.*?)```\n<!-- quickstart:end -->", README, re.DOTALL)
     assert match, "README has no quickstart block between its markers"
     return match.group(1)
 
 
 def quickstart_commands() -> list[list[str]]:
     """The ``$ qftopt solve|check ...`` lines of the README's console block, comments stripped."""
-    lines = re.findall(r"^\$ (qftopt (?:solve|check) [^#\n]*)", README, re.M)
+    lines = re.findall(r"^\$ (qftopt (?:solve|check) [^#\n]*)", README, re.MULTILINE)
     return [shlex.split(line)[1:] for line in lines]
 
 
