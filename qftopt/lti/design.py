@@ -17,6 +17,12 @@ from .tf import TF
 
 @dataclass(frozen=True)
 class Design:
+    """A controller G and a prefilter F, the two blocks of the 2-DOF loop u = G (F r - H y).
+
+    ``controller`` and ``prefilter`` are :class:`qftopt.lti.tf.TF` (zero-pole-gain, continuous unless sampled);
+    ``info`` is what the synthesis recorded (objective, solver statistics), written into DESIGN.json with them.
+    """
+
     controller: TF
     prefilter: TF
     name: str = "design"

@@ -180,6 +180,10 @@ class Reference:
 
 @dataclass(frozen=True)
 class Problem:
+    """A validated problem file: the plant family, the sensor, the grids, the specs, the structures of G and F, the
+    objective and the reference designs. Frozen; :meth:`replace` gives a variant validated as a file would be.
+    Read one with :func:`qftopt.load_problem`."""
+
     name: str
     description: str
     constants: Mapping[str, float]
