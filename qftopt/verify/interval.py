@@ -1,12 +1,13 @@
 """Interval backend of the expression trees: enclosures of a plant family's closed loop over a box.
 
-Three layers, each a set of operators, so that the *same* trees (:func:`qftopt.problem.expr.evaluate`) and the
-*same* closed-loop formulas (:func:`qftopt.qft.specs.closed_loop`) run on them:
+Layers of operators, so that the *same* trees (:func:`qftopt.problem.expr.evaluate`) and the *same* closed-loop
+formulas (:func:`qftopt.qft.specs.closed_loop`) run on them (the rational layer :class:`qftopt.verify.laurent.Lau`
+and the Taylor jets of :mod:`qftopt.verify.jet` build on these two):
 
 * :class:`CI` -- a complex rectangular interval: the real and the imaginary part are real intervals
-  (``lo``, ``hi``) of NumPy arrays, one entry per box. Every real operation rounds outward by one ulp
-  (``numpy.nextafter``): IEEE 754 round-to-nearest makes each ``+ - * /`` exact to half an ulp, so one
-  ulp outward contains the exact result. Division by an interval containing 0 gives the whole line
+  (``lo``, ``hi``) of NumPy arrays, one entry per box. Every real operation rounds outward
+  (:func:`_up`, :func:`_dn`): IEEE 754 round-to-nearest makes each ``+ - * / sqrt`` exact to half an ulp, so
+  an ulp outward contains the exact result. Division by an interval containing 0 gives the whole line
   (so a box around a pole of the closed loop is never proved: it must be split). An imaginary part
   that is exactly 0 is kept as ``None`` (real parameters cost a quarter of a complex product).
 * :class:`Dual` -- forward-mode derivatives with interval values: the value over the box and the
@@ -15,24 +16,13 @@ Three layers, each a set of operators, so that the *same* trees (:func:`qftopt.p
   overestimate shrinks with the square of the box width where the natural extension's shrinks only
   linearly (the dependency problem: the capacitance C of the pump's plants appears in the numerator
   and in the denominator).
-* :class:`Lau` -- t^k n(t)/d(t), a rational value kept as a numerator and a denominator, each a list of
-  factors (no division until the magnitude is taken; a factor shared by both cancels), with the power k
-  of the frequency coordinate t split off. With
-  t = w (s = j t) the integrators of a loop become powers of t, and with t = 1/w (s = j/t) the
-  relative degree does, so a box that touches w = 0 or w = infinity (t = 0) has finite enclosures of
-  n and d where L itself is infinite or zero: that is the tail argument of the rigorous mode.
-
 Expected values for the tests come from the NumPy backend (:func:`qftopt.problem.expr.freqresp`), never from
 this module.
 """
 
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
-
-from ..problem.cplx import int_power
 
 INF = np.inf
 
@@ -41,12 +31,26 @@ class Unsupported(ValueError):
     """The expression needs an operation the interval backend does not enclose (a delay, a fractional power)."""
 
 
-def _dn(x):
-    return np.nextafter(x, -INF)
+_EPS = np.finfo(float).eps  # 2^-52
+_TINY = 5e-324  # the smallest subnormal, 2^-1074
+_MAX = np.finfo(float).max
 
 
 def _up(x):
-    return np.nextafter(x, INF)
+    """An upper bound of the exact result z of one IEEE operation (+ - * / sqrt) that rounded to x.
+
+    Round to nearest: |z - x| <= |x| 2^-53 for a normal x, and at most half the subnormal spacing 2^-1074 below;
+    x + (|x| eps + 2^-1074) rounds to at least the next float above x, which is >= z. Arithmetic, not
+    numpy.nextafter (seven times slower); the bound is an ulp wider at most. The step is capped at 1e300 (above
+    the largest ulp, 2^971) so that x = inf stays inf (not inf - inf), and an overflow to -inf (whose exact z is
+    finite) is raised to -MAX, as nextafter(-inf, inf) would; nan stays nan.
+    """
+    return np.maximum(x + (np.minimum(np.abs(x) * _EPS, 1e300) + _TINY), -_MAX)
+
+
+def _dn(x):
+    """A lower bound, as :func:`_up` (an overflow to +inf is lowered to MAX)."""
+    return np.minimum(x - (np.minimum(np.abs(x) * _EPS, 1e300) + _TINY), _MAX)
 
 
 def radd(a, b):
@@ -62,7 +66,14 @@ def rneg(a):
 
 
 def _point(a) -> bool:
-    return np.ndim(a[0]) == 0 and np.ndim(a[1]) == 0 and a[0] == a[1]
+    return isinstance(a[0], float) and isinstance(a[1], float) and a[0] == a[1]
+
+
+def _nan_wide(lo, hi):
+    """nan bounds (0 * inf) widen to the whole line; one reduction finds out whether there are any."""
+    if np.isnan(np.min(lo)) or np.isnan(np.max(hi)):
+        return np.where(np.isnan(lo), -INF, lo), np.where(np.isnan(hi), INF, hi)
+    return lo, hi
 
 
 def rmul(a, b):
@@ -71,13 +82,14 @@ def rmul(a, b):
         a, b = b, a
     with np.errstate(invalid="ignore", over="ignore"):
         if _point(b):
-            p1, p2 = a[0] * b[0], a[1] * b[0]
-            lo, hi = np.minimum(p1, p2), np.maximum(p1, p2)
+            x = b[0]
+            lo, hi = (a[0] * x, a[1] * x) if x >= 0 else (a[1] * x, a[0] * x)
         else:
             p1, p2, p3, p4 = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
             lo = np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))
             hi = np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))
-    return _dn(np.where(np.isnan(lo), -INF, lo)), _up(np.where(np.isnan(hi), INF, hi))
+    lo, hi = _nan_wide(lo, hi)
+    return _dn(lo), _up(hi)
 
 
 def rsqr(a):
@@ -170,11 +182,12 @@ def _gadd(a, b):
 class Dual:
     """A value over the box (:class:`CI`, shape (B,)) and its derivatives over the box (CI, (n_vars, B)) or None (0)."""
 
-    __slots__ = ("g", "v")
+    __slots__ = ("_abs2", "_logd", "g", "v")
     __array_ufunc__ = None
 
     def __init__(self, v: CI, g: CI | None = None):
         self.v, self.g = v, g
+        self._abs2 = self._logd = None  # computed once: a factor is shared by the forms of one enclosure
 
     @staticmethod
     def lift(x) -> Dual:
@@ -217,170 +230,25 @@ class Dual:
 
     def abs2(self) -> Dual:
         """|f|^2, a real Dual: d|f|^2 = 2 Re(conj(f) df)."""
-        if self.g is None:
-            return Dual(self.v.abs2())
-        t = rmul(self.v.re, self.g.re)
-        if self.v.im is not None and self.g.im is not None:
-            t = radd(t, rmul(self.v.im, self.g.im))
-        return Dual(self.v.abs2(), CI((2.0 * t[0], 2.0 * t[1])))
+        if self._abs2 is None:
+            if self.g is None:
+                self._abs2 = Dual(self.v.abs2())
+            else:
+                t = rmul(self.v.re, self.g.re)
+                if self.v.im is not None and self.g.im is not None:
+                    t = radd(t, rmul(self.v.im, self.g.im))
+                self._abs2 = Dual(self.v.abs2(), CI((_dn(2.0 * t[0]), _up(2.0 * t[1]))))  # 2x overflows
+        return self._abs2
 
-
-class Context:
-    """The frequency coordinate t of a batch of boxes (a :class:`Dual`) and its powers, computed once."""
-
-    def __init__(self, t: Dual, cancel: bool = True):
-        self.t, self.cancel = t, cancel  # cancel: common factors of numerator and denominator (see Lau)
-        self._pow = {0: None, 1: t}
-
-    def tpow(self, p: int) -> Dual | None:
-        """t^p (p >= 0); None stands for 1."""
-        if p not in self._pow:
-            half = self.tpow(p // 2)
-            sq = half * half
-            self._pow[p] = sq if p % 2 == 0 else sq * self.t
-        return self._pow[p]
-
-
-def _times(a, b):
-    """a * b where None stands for 1."""
-    return b if a is None else a if b is None else a * b
-
-
-def _prod(factors) -> Dual | None:
-    out = None
-    for f in factors:
-        out = _times(out, f)
-    return out
-
-
-def _minus(a: tuple, b: tuple) -> tuple:
-    """The factors of ``a`` less one occurrence of each factor of ``b`` (the same object)."""
-    out = list(a)
-    for f in b:
-        for i, g in enumerate(out):
-            if g is f:
-                del out[i]
-                break
-    return tuple(out)
-
-
-class Lau:
-    """The value t^k prod(n) / prod(d): ``n``, ``d`` tuples of :class:`Dual` factors, k an integer (the batch's).
-
-    Factors are kept apart and a factor that is the same object in the numerator and the denominator
-    cancels: L S = (n_L / d_L) (d_L / chi) is n_L / chi, bounded where the plant's resonant d_L passes 0.
-    Sums bring their terms to the common denominator (shared factors once) and become one factor. The
-    zero exclusion of the characteristic polynomial turns cancelling off (``Context(cancel=False)``): a
-    cancelled common factor (an integrator against a zero at the origin) is a closed-loop pole all the same.
-    """
-
-    __slots__ = ("ctx", "d", "k", "n")
-    __array_ufunc__ = None
-
-    def __init__(self, k: int, n: tuple, d: tuple, ctx: Context):
-        self.k, self.n, self.d, self.ctx = k, n, d, ctx
-
-    @staticmethod
-    def of(x: Dual, ctx: Context, k: int = 0) -> Lau:
-        return Lau(k, (x,), (), ctx)
-
-    def lift(self, x) -> Lau:
-        if isinstance(x, Lau):
-            return x
-        return Lau(0, () if x == 1 else (Dual.lift(x),), (), self.ctx)
-
-    def __add__(self, o):
-        if not isinstance(o, Lau) and o == 0:  # s - 0: keep the power of t (an integrator) split off
-            return self
-        o = self.lift(o)
-        m = min(self.k, o.k)
-        a = _times(_prod(self.n + _minus(o.d, self.d)), self.ctx.tpow(self.k - m))
-        b = _times(_prod(o.n + _minus(self.d, o.d)), self.ctx.tpow(o.k - m))
-        a, b = Dual.lift(1.0) if a is None else a, 1.0 if b is None else b
-        return Lau(m, (a + b,), self.d + _minus(o.d, self.d), self.ctx)
-
-    __radd__ = __add__
-
-    def __neg__(self):
-        n = (-self.n[0],) + self.n[1:] if self.n else (Dual.lift(-1.0),)
-        return Lau(self.k, n, self.d, self.ctx)
-
-    def __sub__(self, o):
-        return self + (o if not isinstance(o, Lau) and o == 0 else -self.lift(o))
-
-    def __rsub__(self, o):
-        return self.lift(o) - self
-
-    def _ratio(self, k: int, n: tuple, d: tuple) -> Lau:
-        if not self.ctx.cancel:
-            return Lau(k, n, d, self.ctx)
-        return Lau(k, _minus(n, d), _minus(d, n), self.ctx)
-
-    def __mul__(self, o):
-        o = self.lift(o)
-        return self._ratio(self.k + o.k, self.n + o.n, self.d + o.d)
-
-    __rmul__ = __mul__
-
-    def __truediv__(self, o):
-        o = self.lift(o)
-        return self._ratio(self.k - o.k, self.n + o.d, self.d + o.n)
-
-    def __rtruediv__(self, o):
-        return self.lift(o) / self
-
-    def __pow__(self, p):
-        if not (isinstance(p, numbers.Integral) or float(p).is_integer()):
-            raise Unsupported("a non-integer power")
-        return int_power(self, int(p), self.lift(1.0))
-
-    def numerator(self) -> Dual:
-        """prod(n) as a :class:`Dual` (1 for none)."""
-        return _prod(self.n) or Dual.lift(1.0)
-
-    def value(self) -> Dual:
-        """t^k prod(n) / prod(d) as a complex :class:`Dual`."""
-        v = self.numerator()
-        if self.d:
-            v = v / _prod(self.d)
-        if self.k > 0:
-            v = v * self.ctx.tpow(self.k)
-        elif self.k < 0:
-            v = v / self.ctx.tpow(-self.k)
-        return v
-
-    def magnitude2(self) -> Dual:
-        """|t^k prod(n) / prod(d)|^2 as a real :class:`Dual`, factor by factor; unbounded where a d factor holds 0."""
-        g = _prod(f.abs2() for f in self.n) or Dual.lift(1.0)
-        if self.d:
-            g = g / _prod(f.abs2() for f in self.d)
-        if self.k > 0:
-            g = g * self.ctx.tpow(2 * self.k)
-        elif self.k < 0:
-            g = g / self.ctx.tpow(-2 * self.k)
-        return g
+    def log_derivative(self) -> CI | None:
+        """f'/f over the box, (n_vars, B) complex; None without derivatives."""
+        if self._logd is None and self.g is not None:
+            self._logd = self.g * self.v.recip()
+        return self._logd
 
 
 def no_exp(_):
     raise Unsupported("a pure delay exp(...)")
-
-
-def frequency(form: str, ctx: Context, sigma: float = 0.0) -> Lau:
-    """The Laplace variable on the line Re s = -sigma in the coordinate t of ``form``.
-
-    low: t = w, s = -sigma + j t (with sigma = 0 the power of t is split off: s = t^1 j);
-    high: t = 1/w, s = (j - sigma t) / t = t^-1 (j - sigma t);
-    plain: t = w, s = -sigma + j t with no power split off, so n and d are the polynomials of
-    :class:`qftopt.problem.poly.Rational` (the characteristic polynomial of the certificate, for zero exclusion).
-    """
-    t = ctx.t
-    if form == "low" and sigma == 0.0:
-        return Lau.of(Dual.lift(1j), ctx, 1)
-    if form in ("low", "plain"):
-        return Lau.of(t * 1j - sigma, ctx)
-    if form == "high":
-        return Lau.of(Dual.lift(1j) - t * sigma if sigma else Dual.lift(1j), ctx, -1)
-    raise ValueError(f"unknown form {form!r}")
 
 
 def variables(lo: np.ndarray, hi: np.ndarray, grad: bool) -> list[Dual]:
@@ -395,68 +263,3 @@ def variables(lo: np.ndarray, hi: np.ndarray, grad: bool) -> list[Dual]:
             g = CI((e, e))
         out.append(Dual(CI((lo[i], hi[i])), g))
     return out
-
-
-def tf_value(tf, s: Lau) -> Lau:
-    """gain * prod(s - z) / prod(s - p): the factored form that :meth:`qftopt.lti.tf.TF.freqresp` evaluates."""
-    out = s.lift(float(tf.gain))
-    for z in tf.zeros:
-        out = out * (s - complex(z))
-    for p in tf.poles:
-        out = out / (s - complex(p))
-    return out
-
-
-def mean_value_upper(box: Dual, centre: Dual, radius: np.ndarray) -> np.ndarray:
-    """Upper bound of a real function over each box: min(natural, f(c) + sum_i |f_i'(X)| r_i), shape (B,).
-
-    ``box``: the function over the boxes with derivatives; ``centre``: over the centre points (zero-width
-    boxes); ``radius``: (n_vars, B), max(hi - c, c - lo) rounded up.
-    """
-    natural = box.v.re[1]
-    if box.g is None:
-        return natural
-    slope = np.maximum(np.abs(box.g.re[0]), np.abs(box.g.re[1]))
-    with np.errstate(invalid="ignore", over="ignore"):
-        terms = _up(slope * radius)
-        n = radius.shape[0]
-        mv = _up(_up(centre.v.re[1] + np.sum(terms, axis=0)) * (1.0 + 4 * n * np.finfo(float).eps))
-    mv = np.where(np.isnan(mv), INF, mv)
-    return np.minimum(natural, mv)
-
-
-def smear(box: Dual, radius: np.ndarray) -> np.ndarray:
-    """|f_i'(X)| r_i per variable, (n_vars, B): how much each coordinate widens the enclosure."""
-    if box.g is None:
-        return np.zeros_like(radius)
-    slope = np.maximum(np.abs(box.g.re[0]), np.abs(box.g.re[1]))
-    if box.g.im is not None:
-        slope = np.maximum(slope, np.maximum(np.abs(box.g.im[0]), np.abs(box.g.im[1])))
-    with np.errstate(invalid="ignore", over="ignore"):
-        x = slope * radius
-    return np.where(np.isnan(x), INF, x)
-
-
-def mean_value_complex(box: Dual, centre: Dual, radius: np.ndarray) -> CI:
-    """The complex rectangle f(c) + sum_i f_i'(X) [-r_i, r_i], intersected with the natural enclosure f(X)."""
-    out = box.v
-    if box.g is None:
-        return out
-    n = radius.shape[0]
-
-    def part(c, g, nat):
-        if g is None:
-            return nat
-        slope = np.maximum(np.abs(g[0]), np.abs(g[1]))
-        with np.errstate(invalid="ignore", over="ignore"):
-            w = _up(_up(np.sum(_up(slope * radius), axis=0)) * (1.0 + 4 * n * np.finfo(float).eps))
-            lo, hi = _dn(c[0] - w), _up(c[1] + w)
-        lo, hi = np.where(np.isnan(lo), -INF, lo), np.where(np.isnan(hi), INF, hi)
-        return np.maximum(lo, nat[0]), np.minimum(hi, nat[1])
-
-    zero = (np.zeros_like(radius[0]), np.zeros_like(radius[0]))
-    re = part(centre.v.re, box.g.re, box.v.re)
-    c_im = zero if centre.v.im is None else centre.v.im
-    nat_im = zero if box.v.im is None else box.v.im
-    im = part(c_im, box.g.im, nat_im) if box.g.im is not None or box.v.im is not None else None
-    return CI(re, im)
