@@ -172,7 +172,8 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
         mine = [i for i in boxes if keys[i].job == j]
         volume = sum(boxes[i][2].sum() for i in mine) + unsupported[j]
         out.status = "unresolved" if mine or unsupported[j] else "proved"
-        out.left = float(volume / (total[j] or 1.0)) if out.status == "unresolved" else 0.0
+        # the boxes' volumes are floating-point sums of halvings: a whole box left can sum to 1 + 1 ulp
+        out.left = min(1.0, float(volume / (total[j] or 1.0))) if out.status == "unresolved" else 0.0
         out.where = [_describe(problem, tasks[i], *boxes[i][:2]) for i in mine]
         if mine and not out.reason.startswith(tuple(m.name + ":" for m in problem.plants)):
             out.reason = "time limit reached" if max_boxes is None or any(used[i] < max_boxes for i in mine) \
