@@ -111,7 +111,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initi
 
 
 def certify(problem: Problem, design: Design | str | Path = "reference", prove_time: float | None = None,
-            progress=None) -> Report:
+            progress=None, jobs: int = 2) -> Report:
     """The independent check (``qftopt check``): the sampled certificate, then the interval proof if asked for.
 
     Parameters
@@ -121,6 +121,7 @@ def certify(problem: Problem, design: Design | str | Path = "reference", prove_t
         (``qftopt check`` gives ``qftopt.verify.verdict.PROVE_TIME``); None or 0: the sampled check only, which
         takes seconds where the proof can take minutes; the status is then at best "verified".
     progress : ``callable(str)`` for progress lines (the proof also shows its own on stderr), or None.
+    jobs : worker processes of the proof (its specs and models share them).
 
     Returns
     -------
@@ -130,9 +131,12 @@ def certify(problem: Problem, design: Design | str | Path = "reference", prove_t
         (``proof``, ``left``); ``proof`` holds the whole proof. For a tracking spec in spread mode, a note with
         the controller's dense spread.
     """
+    from .errors import ProblemError
     from .verify import verdict
     from .verify.sampled import certify as _certify
 
+    if int(jobs) < 1:
+        raise ProblemError("jobs", "must be at least 1")
     design = _design(problem, design)
     report = _certify(problem, design)
     if any(s.mode == "spread" for s in problem.specs):
@@ -145,7 +149,9 @@ def certify(problem: Problem, design: Design | str | Path = "reference", prove_t
     if report.ok and prove_time:
         if progress:
             progress(f"the sampled check passed; proving over the whole box and band (budget {prove_time:g} s)")
-        verdict.prove(problem, design, report, prove_time, progress=progress is not None)
+        from .synth.parallel import pmap
+
+        verdict.prove(problem, design, report, prove_time, progress=progress is not None, jobs=jobs, pmap=pmap)
     return report
 
 

@@ -20,6 +20,7 @@ def add_parser(sub):
     p.add_argument("--design", default="reference", help="'reference' (the problem's [reference]), the name of one of its [[references]], or DESIGN.json")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     add_prove_flags(p, "the design over the whole box and band; exit 0 proved, 4 verified, 1 violated")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes of the interval proof (default 2)")
     return p
 
 
@@ -30,6 +31,6 @@ def run(args) -> int:
     from ..api import certify
 
     say = None if args.json else (lambda msg: print(f"[qftopt] {msg}", file=sys.stderr, flush=True))
-    report = certify(problem, design, prove_time=budget, progress=say)
+    report = certify(problem, design, prove_time=budget, progress=say, jobs=args.jobs)
     print(dumps(report.to_dict()) if args.json else format_report(report, f"{problem.name}: {design.name}"))
     return EXIT[report.status]

@@ -29,13 +29,15 @@ PROVED, VERIFIED, VIOLATED, NOT_CONVERGED = "proved", "verified", "violated", "n
 PROVE_TIME = 120.0  # s: the default budget of the proof, in ``check`` and inside ``solve``
 
 
-def prove(problem: Problem, design: Design, report: Report, time_limit: float,
-          progress: bool = False) -> list[tuple[int | None, BoxPoint]]:
-    """Run the interval proof on ``design``, whose sampled ``report`` passed, within ``time_limit`` seconds, and
-    join its outcome to ``report`` (:func:`join`). Returns the violations it found (see :func:`join`)."""
+def prove(problem: Problem, design: Design, report: Report, time_limit: float, progress: bool = False,
+          jobs: int = 1, pmap=None) -> list[tuple[int | None, BoxPoint]]:
+    """Run the interval proof on ``design``, whose sampled ``report`` passed, within ``time_limit`` seconds of wall
+    time on ``jobs`` worker processes (``pmap`` as in :func:`qftopt.verify.rigorous.prove`), and join its outcome
+    to ``report`` (:func:`join`). Returns the violations it found (see :func:`join`)."""
     from .rigorous import prove as branch_and_bound
 
-    return join(problem, design, report, branch_and_bound(problem, design, time_limit, progress=progress))
+    proof = branch_and_bound(problem, design, time_limit, progress=progress, jobs=jobs, pmap=pmap)
+    return join(problem, design, report, proof)
 
 
 def join(problem: Problem, design: Design, report: Report, proof) -> list[tuple[int | None, BoxPoint]]:
