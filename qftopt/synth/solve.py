@@ -127,7 +127,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
                         key=lambda r: (edge_first and degenerate.has_top_edge(layout, r.x), r.objective, r.start))
     report, binding, refuted = None, [], 0
     store = screen.check_grid(np.asarray(problem.grid.check, dtype=float), family.size)  # no plant evaluated twice
-    budget = {"left": float(prove_time or 0.0), "total": float(prove_time or 0.0)}
+    budget = {"left": float(prove_time or 0.0), "total": float(prove_time or 0.0), "jobs": jobs}
     for r in candidates:
         design = _design(problem, layout, r)
         t1 = time.perf_counter()
@@ -181,7 +181,8 @@ def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budg
         if progress:
             progress(f"proving the design over the whole box and band (budget {budget['left']:.0f} s)")
         t1 = time.perf_counter()
-        found = verdict.prove(problem, sol.design, sol.report, budget["left"], progress=progress is not None)
+        found = verdict.prove(problem, sol.design, sol.report, budget["left"], progress=progress is not None,
+                              jobs=budget["jobs"], pmap=parallel.pmap)
         spent = time.perf_counter() - t1
         timings["prove"] += spent
         budget["left"] -= spent
