@@ -1,0 +1,145 @@
+"""The branch and bound of the lower bound: boxes of (controller shape, log gain), best first.
+
+A box is the shape box of :mod:`.shapebox` (log corners, dampings) times an interval of the objective's log
+gain c. Its bound is the lowest gain of its interval that the relaxation (:func:`.relaxation.lowest_gain`)
+leaves to some shape of the box; the interval's lower end is raised to it (no lower gain is possible), and
+the box leaves the search when its bound is +inf or when no controller in it is stable with one of the
+relaxation's stability plants (:class:`.instability.Instability`). Each box's centre shape is tested at its
+own lowest gain: a stable point is a point of the relaxation, and the lowest such point is the best known
+value. The box of lowest bound is halved along its widest side relative to the root box (a gain interval
+weighs C_SCALE per unit; an open one is cut SPAN inside its finite end, or at the tested gain).
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+
+import numpy as np
+
+from ..problem.model import Structure
+from . import relaxation as rx
+from . import shapebox as sb
+from .instability import Instability
+
+TOLERANCE = 1e-3  # natural log units (0.009 dB): a box this close to the best known value is closed
+C_SCALE = 4.6  # natural log units (40 dB) of gain that weigh as a whole range of a shape variable when splitting
+SPAN = 2.3  # natural log units (20 dB): where a gain interval that is open at one end is first split
+BLOCK = 200_000  # (boxes x rows) per evaluation block: bounds the temporaries
+
+
+def _contract(lo: np.ndarray, hi: np.ndarray, groups: list[list[int]]) -> np.ndarray:
+    """Sort the interchangeable corners of each box (in place) and return which boxes are non-empty."""
+    for g in groups:
+        for a, b in itertools.pairwise(g):
+            lo[:, b] = np.maximum(lo[:, b], lo[:, a])
+        for a, b in reversed(list(itertools.pairwise(g))):
+            hi[:, a] = np.minimum(hi[:, a], hi[:, b])
+    return np.all(lo <= hi, axis=1)
+
+
+def _test_gain(val: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray) -> np.ndarray:
+    """A finite gain of each box where its centre is tested: the centre shape's lowest gain, else a point
+    SPAN inside the box's finite end, else 0."""
+    inside = np.where(np.isfinite(c_hi), c_hi - SPAN, np.where(np.isfinite(c_lo), c_lo + SPAN, 0.0))
+    inside = np.where(np.isfinite(c_lo) & np.isfinite(c_hi), 0.5 * (c_lo + c_hi), inside)
+    return np.where(np.isfinite(val), val, inside)
+
+
+class Search:
+    """The boxes of (shape, log gain), their bounds and the best relaxation point; one evaluation per batch."""
+
+    def __init__(self, rows: rx.Rows, st: Structure, w_ref: float, unstable: Instability):
+        self.rows, self.st, self.w_ref, self.unstable = rows, st, w_ref, unstable
+        s_lo, s_hi = sb.root_box(st)
+        self.d = s_lo.size
+        self.root_lo = np.append(s_lo, -np.inf)
+        self.root_hi = np.append(s_hi, np.inf)
+        self.scale = np.append(np.where(s_hi > s_lo, s_hi - s_lo, 1.0), C_SCALE)
+        self.groups = sb.groups(st)
+        self.heap: list[tuple[float, int, np.ndarray, np.ndarray, float]] = []
+        self.count = 0
+        self.best, self.point = np.inf, None
+        self.pruned = 0  # boxes left out as unstable
+
+    def _magnitude(self, lo: np.ndarray, hi: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray) -> np.ndarray:
+        out = np.empty(lo.shape[0])
+        width = sum(b.A.size for b in self.rows.blocks)
+        step = max(1, BLOCK // max(1, width))
+        for s in range(0, out.size, step):
+            sl = slice(s, s + step)
+            out[sl] = rx.lowest_gain(self.rows, self.st, lo[sl], hi[sl], c_lo[sl], c_hi[sl], self.w_ref)
+        return out
+
+    def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the boxes (lo, hi) (shape columns, then the log gain; the gain's lower end is raised to the
+        bound in place), and the gain at which each centre was tested."""
+        d = self.d
+        n = lo.shape[0]
+        mid = 0.5 * (lo[:, :d] + hi[:, :d])
+        both = self._magnitude(np.vstack([lo[:, :d], mid]), np.vstack([hi[:, :d], mid]),
+                               np.tile(lo[:, d], 2), np.tile(hi[:, d], 2))
+        bound, val = both[:n], both[n:]
+        lo[:, d] = np.maximum(lo[:, d], bound)
+        test = _test_gain(val, lo[:, d], hi[:, d])
+        live = bound < np.inf
+        stable = np.zeros(n, bool)
+        if np.any(live & np.isfinite(val)):
+            idx = np.nonzero(live & np.isfinite(val))[0]
+            stable[idx] = self.unstable.stable(mid[idx], val[idx])
+            good = idx[stable[idx]]
+            if good.size:
+                k = good[np.argmin(val[good])]
+                if val[k] < self.best:
+                    self.best, self.point = float(val[k]), np.append(mid[k], val[k])
+        check = np.nonzero(live & ~stable)[0]
+        if check.size:
+            gone = self.unstable.excluded(lo[check, :d], hi[check, :d], lo[check, d], hi[check, d], test[check])
+            bound[check[gone]] = np.inf
+            self.pruned += int(gone.sum())
+        return bound, test
+
+    def push(self, lo: np.ndarray, hi: np.ndarray, target: float) -> None:
+        keep = _contract(lo[:, : self.d], hi[:, : self.d], self.groups)
+        lo, hi = lo[keep], hi[keep]
+        if lo.shape[0] == 0:
+            return
+        bounds, test = self.evaluate(lo, hi)
+        for b, a, c, t in zip(bounds, lo, hi, test):
+            if b < min(target, self.best) - TOLERANCE:
+                heapq.heappush(self.heap, (float(b), self.count, a, c, float(t)))
+            self.count += 1
+
+    def split(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pop the ``n`` lowest boxes and halve each along its widest side relative to the root box (the gain
+        at its tested point when the gain's interval is the widest); the children, and the tested points
+        (centre shape, gain) of the popped boxes."""
+        picks = [heapq.heappop(self.heap) for _ in range(min(n, len(self.heap)))]
+        lo = np.array([p[2] for p in picks])
+        hi = np.array([p[3] for p in picks])
+        test = np.array([p[4] for p in picks])
+        tested = np.column_stack([0.5 * (lo[:, : self.d] + hi[:, : self.d]), test])
+        with np.errstate(invalid="ignore"):
+            d = np.argmax(np.nan_to_num((hi - lo) / self.scale, nan=np.inf, posinf=np.inf), axis=1)
+        r = np.arange(lo.shape[0])
+        a, b = lo[r, d], hi[r, d]
+        with np.errstate(invalid="ignore"):
+            mid = 0.5 * (a + b)
+            # the gain: at the tested point when it is inside, else SPAN inside an open end
+            mid = np.where(np.isfinite(mid), mid, _test_gain(np.full(a.shape, np.nan), a, b))
+            inside = (d == self.d) & (test > a + 1e-3 * (b - a)) & (test < b - 1e-3 * (b - a))
+        mid = np.where(inside, test, mid)
+        lo2, hi2 = lo.copy(), hi.copy()
+        hi[r, d] = mid
+        lo2[r, d] = mid
+        return np.vstack([lo, lo2]), np.vstack([hi, hi2]), tested
+
+    def lowest(self) -> float:
+        return self.heap[0][0] if self.heap else np.inf
+
+    def close(self, cap: float) -> None:
+        """Drop the boxes whose bound is at least ``cap`` (all of them, when the lowest is)."""
+        if self.lowest() >= cap:
+            self.heap.clear()
+
+

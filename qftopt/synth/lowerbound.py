@@ -1,0 +1,175 @@
+"""A lower bound on the objective over every certified design of the problem's controller structure.
+
+What is bounded
+    ``hf_gain``: log k_hf, k_hf = lim s^r G(s); ``gain_at``: log |G(j w_o)| (natural logs, as the NLP's
+    objective; :attr:`LowerBound.value_db` in dB). The bound holds for every controller of the problem's
+    ``[controller]`` structure whose corner frequencies lie in its ``box`` and whose dampings lie in its
+    ``damping`` range, whatever its gain, and which passes the sampled certificate
+    (:func:`qftopt.verify.sampled.certify`; a proved design passes it too). It says nothing of other
+    structures: a design with a corner removed (as :mod:`.degenerate` returns) has another structure, with
+    a bound of its own. Other objectives get no bound ("unsupported").
+
+The relaxation (each part is a condition that every certified design meets)
+    * every spec at the design frequencies (their nearest check-grid points) for the template outline of
+      the check family (:mod:`.relaxation`), and the rows added where a candidate failed: a candidate of
+      the relaxation (a box's centre at its lowest gain) is checked on the whole check grid for a few
+      dozen check plants, and the (plant, frequency) pairs where it fails join the relaxation (cuts);
+    * closed-loop stability with a few plants of the check family (each model's nominal plant and the
+      template's corners), by zero exclusion (:mod:`.instability`).
+
+How
+    Best-first branch and bound over boxes of (shape, gain) (:mod:`.bnb`). The search stops when the
+    lowest box bound is within TOLERANCE of the best point of the relaxation or of ``incumbent`` (a
+    certified design's objective), status "closed", or at the time budget, status "unfinished": the value
+    is then the lowest bound over the boxes still open, which is a valid bound all the same.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..problem.model import Problem, Structure
+from ..qft import family as fam
+from . import bnb
+from . import relaxation as rx
+from . import shapebox as sb
+from .instability import Instability
+from .structure import Layout
+
+BUDGET = 20.0  # seconds of a lower bound by default
+TOLERANCE = bnb.TOLERANCE
+BATCH = 16  # boxes split per pass (their children are evaluated together)
+CUT_TESTS = 4  # the lowest boxes of a pass whose tested points are checked on the check grid
+DENSE_PLANTS = 64  # plants of that check
+MAX_ROWS = 200_000  # rows of the relaxation, at most, before cuts stop
+SUPPORTED = ("hf_gain", "gain_at")
+
+
+@dataclass
+class LowerBound:
+    """A lower bound on the objective of every certified design of ``structure``.
+
+    ``value`` is in natural log units of the objective (-inf: no finite bound, e.g. when no spec asks for
+    gain; +inf: no controller of the structure meets the relaxation, so none can be certified).
+    ``relaxation`` is the lowest value found at a point of the relaxation: the relaxation's optimum lies in
+    [value, relaxation]. ``status``: "closed", "unfinished" (time budget: the lowest open box bound) or
+    "unsupported" (an objective without a bound).
+    """
+
+    objective: str
+    value: float
+    status: str
+    relaxation: float = np.inf
+    point: np.ndarray | None = None  # the shape (shape coordinates of :mod:`.shapebox`) at ``relaxation``
+    boxes: int = 0
+    open: int = 0
+    seconds: float = 0.0
+    frequencies: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    plants: int = 0
+    rows: int = 0
+    structure: Structure | None = None
+    stability_plants: int = 0  # plants whose closed-loop stability the relaxation asks (0: none could be tested)
+    unstable_boxes: int = 0  # boxes left out because no controller in them is stable with one of those plants
+
+    @property
+    def value_db(self) -> float:
+        return float(rx.DB * self.value)
+
+    def gap_db(self, objective: float) -> float:
+        """The gap (dB) between an objective value (natural log) and this bound."""
+        return float(rx.DB * (objective - self.value))
+
+    def describe(self) -> str:
+        if self.status == "unsupported":
+            return f"no lower bound for minimize = {self.objective}"
+        what = "k_hf" if self.objective == "hf_gain" else "|G(jw)|"
+        label = "" if self.status == "closed" else " (unfinished: the lowest open box bound)"
+        return (f"lower bound on {what}: {self.value_db:.2f} dB{label}; {self.boxes} boxes, {self.rows} (plant, "
+                f"frequency) rows at {self.frequencies.size} frequencies, {self.seconds:.1f} s")
+
+
+def stability_rows(family: fam.PlantFamily, w: np.ndarray) -> np.ndarray:
+    """Plants whose closed loops the relaxation keeps stable: each model's nominal plant and the template's
+    corners (largest and smallest |P| and phase) at the lowest, middle and highest of ``w``."""
+    picks = [family.nominal_rows]
+    with np.errstate(all="ignore"):
+        P = family.response(w[[0, w.size // 2, -1]])
+    ok = np.isfinite(P)
+    phase = np.unwrap(np.angle(np.where(ok, P, 1.0)), axis=1)
+    mag = np.abs(P)
+    for j in range(P.shape[1]):
+        good = np.nonzero(ok[:, j])[0]
+        if good.size:
+            picks.append(good[[np.argmax(mag[good, j]), np.argmin(mag[good, j]), np.argmax(phase[good, j]),
+                               np.argmin(phase[good, j])]])
+    return np.unique(np.concatenate(picks))
+
+
+def dense_rows(family: fam.PlantFamily, used: np.ndarray, stab: np.ndarray) -> np.ndarray:
+    """The plants of the dense check of candidates: the stability plants and up to DENSE_PLANTS of the
+    relaxation's (evenly over their rows)."""
+    pick = used if used.size <= DENSE_PLANTS else used[np.linspace(0, used.size - 1, DENSE_PLANTS).round().astype(int)]
+    return np.union1d(pick, stab)
+
+
+def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | None = None,
+                frequencies: np.ndarray | None = None, progress=None) -> LowerBound:
+    """A lower bound on the objective of every certified design of the problem's controller structure.
+
+    Parameters
+    ----------
+    seconds : the time budget; past it the lowest open box bound is returned (status "unfinished").
+    incumbent : the objective (natural log) of a certified design, if known: boxes that cannot beat it by
+        TOLERANCE are closed.
+    frequencies : rad/s, the relaxation's frequencies (each moved to its nearest check-grid point); default
+        the design grid.
+    progress : callable(str) for progress lines.
+
+    Returns
+    -------
+    LowerBound
+    """
+    t0 = time.perf_counter()
+    obj = problem.objective.minimize
+    st = problem.controller
+    if obj not in SUPPORTED:
+        return LowerBound(obj, -np.inf, "unsupported", structure=st)
+    w_ref = np.inf if obj == "hf_gain" else float(problem.objective.frequency)
+    w = rx.check_points(problem, np.asarray(problem.grid.design if frequencies is None else frequencies, float))
+    family = fam.build(problem, problem.grid.check_parameter_points)
+    rows = rx.build_rows(problem, family, w)
+    block = Layout.of(st, problem.prefilter).controller
+    stab = stability_rows(family, w)
+    unstable = Instability(problem, family, stab, block, w_ref)
+    cuts = rx.Cuts(problem, family, dense_rows(family, rows.used, stab))
+    wc = cuts.w
+    target = np.inf if incumbent is None else float(incumbent)
+    search = bnb.Search(rows, st, w_ref, unstable)
+    search.push(search.root_lo[None].copy(), search.root_hi[None].copy(), target)
+    last = t0
+    search.close(min(target, search.best) - TOLERANCE)
+    while search.heap and time.perf_counter() - t0 < seconds:
+        lo, hi, tested = search.split(BATCH)
+        if rows.size < MAX_ROWS:  # a tested point that fails on the check grid adds the rows that exclude it
+            for x in tested[np.isfinite(tested[:, -1])][:CUT_TESTS]:
+                cuts.add(rows, block.evaluate(sb.controller_vector(block, x[:-1], x[-1], w_ref), 1j * wc))
+        search.push(lo, hi, target)
+        search.close(min(target, search.best) - TOLERANCE)  # the best point may have moved below every box
+        if progress and time.perf_counter() - last > 2.0:
+            last = time.perf_counter()
+            progress(f"lower bound: {search.count} boxes, {len(search.heap)} open, {search.pruned} unstable, "
+                     f"lowest {rx.DB * search.lowest():.3f} dB, relaxation {rx.DB * search.best:.3f} dB")
+    closed = not search.heap
+    cap = min(target, search.best) - TOLERANCE
+    value = min(search.lowest(), cap) if np.isfinite(cap) else search.lowest()
+    if closed and not np.isfinite(cap):
+        value = search.best  # every box is empty or unbounded: +inf (no design) or -inf (no finite bound)
+    out = LowerBound(obj, float(value), "closed" if closed else "unfinished", search.best, search.point,
+                     search.count, len(search.heap), time.perf_counter() - t0, rows.w, rows.used.size, rows.size, st,
+                     len(unstable.rows), search.pruned)
+    if progress:
+        progress(out.describe())
+    return out

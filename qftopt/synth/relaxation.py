@@ -1,0 +1,347 @@
+"""The relaxation behind the lower bound: every magnitude spec and the tracking spread at a finite set of
+(plant, frequency) pairs, each pair one quadratic inequality in the magnitude of the loop.
+
+With the controller ``G = c G1`` (:mod:`.shapebox`) and ``q_i = P_i H``, each plant's loop is
+``L_i = m e^{j theta} q_i``, m = c |G1(jw)| > 0 and theta = arg G1(jw). Every spec kind is a linear-fractional
+function of the plant's own loop, f_i = (alpha_i L_i + beta_i)/(1 + L_i) (the coefficients read off
+:func:`qftopt.qft.specs.closed_loop` by :func:`qftopt.qft.bounds.lft_coefficients`), so |f_i| <= gamma is
+
+    (|alpha_i|^2 - gamma^2) |q_i|^2 m^2 + 2 m Re(e^{j theta} q_i (alpha_i conj(beta_i) - gamma^2)) + |beta_i|^2 - gamma^2 <= 0,
+
+and the tracking spread (the prefilter is common to all plants, so |T_i| / |T_k| <= delta = |T_U| / |T_L| is
+necessary for every ordered pair), with a_i = |alpha_i q_i|^2 (f_i = alpha_i L_i/(1 + L_i)),
+
+    (a_i |q_k|^2 - delta^2 a_k |q_i|^2) m^2 + 2 m Re(e^{j theta} (a_i q_k - delta^2 a_k q_i)) + a_i - delta^2 a_k <= 0.
+
+Both are ``A m^2 + 2 m Re(e^{j theta} kappa) + C <= 0``. Over a box of shapes theta lies in an interval, and
+replacing the middle term by its minimum over that interval gives a quadratic whose solution set contains
+that of every shape of the box: the forbidden magnitudes are exact per row (:func:`qftopt.qft.bounds.quadratic_forbidden`).
+Their union over rows, shifted by the box's range of log|G1| and intersected over frequencies, leaves the
+gains c that some shape of the box might use; its lowest point bounds the objective over the box from below.
+
+A design certified by the sampled certificate meets every spec at every check frequency for every plant of
+the check family, to the certificate's tolerance; the pairs here are such plants at such frequencies, with
+the bounds widened by that tolerance, so no certified design of the structure is excluded. Closed-loop
+stability is not part of the relaxation (dropping a condition keeps a relaxation valid).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..problem.model import Problem, Structure
+from ..qft import bounds as qb
+from ..qft import specs as sp
+from ..qft.dense import needs_disturbance
+from ..qft.family import PlantFamily
+from ..qft.spread import union
+from ..verify.sampled import TOLERANCE
+from . import shapebox as sb
+from .windows import outline
+
+DB = 20.0 / np.log(10.0)  # natural log to dB
+SPREAD_PLANTS = 24  # template plants per frequency whose ordered pairs bound the tracking spread
+CUT_FREQUENCIES = 2  # worst frequencies (local maxima of the excess) cut per spec and candidate
+CUT_PLANTS = 8  # plants per magnitude cut: the worst at that frequency
+CUT_PAIRS = 3  # plants of largest and of smallest |T| whose ordered pairs make a spread cut
+MAX_CUTS_AT = 8  # cuts at one frequency, at most
+MAX_ITER = 200  # passes of the intersection sweep (each moves past at least one gap; the bound holds at any pass)
+
+
+@dataclass(frozen=True)
+class Block:
+    """Inequalities ``A m^2 + 2 m Re(e^{j theta} kappa) + C <= 0`` at some frequencies.
+
+    Attributes
+    ----------
+    w : (n_freq,) rad/s, points of the problem's check grid.
+    A, C : (n_freq, n_rows) real; nan pads frequencies with fewer rows.
+    kappa : (n_freq, n_rows) complex.
+    spec : (n_freq, n_rows) int, the index of the spec of each row (-1 padding).
+    """
+
+    w: np.ndarray
+    A: np.ndarray
+    kappa: np.ndarray
+    C: np.ndarray
+    spec: np.ndarray
+
+    @classmethod
+    def of(cls, w: np.ndarray, parts: list[list[tuple]]) -> Block:
+        """From per-frequency lists of (A, kappa, C, spec) row arrays."""
+        width = max([sum(p[0].size for p in ps) for ps in parts] + [1])
+        A = np.full((w.size, width), np.nan)
+        C = np.full((w.size, width), np.nan)
+        kappa = np.zeros((w.size, width), complex)
+        spec = np.full((w.size, width), -1)
+        for j, ps in enumerate(parts):
+            if ps:
+                n = sum(p[0].size for p in ps)
+                A[j, :n], kappa[j, :n], C[j, :n], spec[j, :n] = (np.concatenate([p[i] for p in ps]) for i in range(4))
+        return cls(np.asarray(w, float), A, kappa, C, spec)
+
+    @property
+    def size(self) -> int:
+        return int(np.sum(self.spec >= 0))
+
+
+class Rows:
+    """The relaxation: the rows at the design frequencies, and the cuts added where a candidate failed."""
+
+    def __init__(self, base: Block, used: np.ndarray):
+        self.base, self.used = base, used  # the check-family rows of the base block's plants
+        self.cuts: dict[float, list[tuple]] = {}
+        self._cut_block: Block | None = None
+        self._stale = False
+
+    @property
+    def blocks(self) -> list[Block]:
+        if self._stale:  # the cuts' block is rebuilt once after a batch of additions
+            keys = sorted(self.cuts)
+            self._cut_block, self._stale = Block.of(np.array(keys), [self.cuts[k] for k in keys]), False
+        return [self.base] + ([self._cut_block] if self._cut_block is not None else [])
+
+    @property
+    def w(self) -> np.ndarray:
+        return np.unique(np.concatenate([b.w for b in self.blocks]))
+
+    @property
+    def size(self) -> int:
+        return sum(b.size for b in self.blocks)
+
+    def add(self, w: float, part: tuple) -> None:
+        """Add rows (A, kappa, C, spec) at the check frequency ``w``."""
+        self.cuts.setdefault(float(w), []).append(part)
+        self._stale = True
+
+def check_points(problem: Problem, w: np.ndarray) -> np.ndarray:
+    """The check-grid frequency nearest to each of ``w`` (rad/s, log distance), unique and sorted."""
+    wc = np.asarray(problem.grid.check, dtype=float)
+    j = np.clip(np.searchsorted(wc, w), 1, wc.size - 1)
+    near = np.where(np.abs(np.log(w / wc[j - 1])) < np.abs(np.log(wc[j] / w)), j - 1, j)
+    return np.unique(wc[near])
+
+
+def _magnitude_rows(kind, P, Pd, H, gamma):
+    alpha, beta = qb.lft_coefficients(kind, P, H, Pd)
+    q = P * H
+    return (np.abs(alpha) ** 2 - gamma**2) * np.abs(q) ** 2, q * (alpha * np.conj(beta) - gamma**2), \
+        np.abs(beta) ** 2 - gamma**2 * np.ones(P.shape)
+
+
+def _spread_rows(P, H, delta):
+    alpha, _ = qb.lft_coefficients("tracking", P, H)
+    q = P * H
+    a = np.abs(alpha * q) ** 2
+    i, k = np.nonzero(~np.eye(P.size, dtype=bool))
+    d2 = delta**2
+    return a[i] * np.abs(q[k]) ** 2 - d2 * a[k] * np.abs(q[i]) ** 2, a[i] * q[k] - d2 * a[k] * q[i], a[i] - d2 * a[k]
+
+
+def build_rows(problem: Problem, family: PlantFamily, w: np.ndarray) -> Rows:
+    """The rows of every spec at the frequencies ``w`` (points of the check grid) over the template outline
+    of ``family`` (:func:`.windows.outline`; a subset of plants is still a relaxation), SPREAD_PLANTS of them
+    for the tracking spread's ordered pairs."""
+    w = np.asarray(w, dtype=float)
+    with np.errstate(all="ignore"):
+        P_all = family.response(w)
+        Pd_all = family.response(w, "disturbance") if needs_disturbance(problem) else None
+    H_all = problem.sensor_response(w)
+    per_freq, used = [], set()
+    for j, wj in enumerate(w):
+        ok = np.isfinite(P_all[:, j]) & (P_all[:, j] != 0)
+        if Pd_all is not None:
+            ok &= np.isfinite(Pd_all[:, j])
+        good = np.nonzero(ok)[0]
+        parts = []
+        if good.size:
+            nominal = int(np.argmin(np.abs(good - family.nominal)))
+            keep = good[outline(P_all[good, j], nominal)]
+            for k, spec in enumerate(problem.specs):
+                if not sp.applies(spec, np.array([wj]))[0]:
+                    continue
+                if spec.kind == "tracking":
+                    up, low = sp.tracking_bounds(spec, np.array([wj]), problem.constants)
+                    delta = float(up[0] / low[0]) * 10 ** (2 * TOLERANCE / 20)  # each side to the tolerance (dB)
+                    pick = keep if keep.size <= SPREAD_PLANTS else keep[np.linspace(0, keep.size - 1, SPREAD_PLANTS)
+                                                                         .round().astype(int)]
+                    rows = _spread_rows(P_all[pick, j], H_all[j], delta)
+                    used.update(pick.tolist())
+                else:
+                    gamma = float(sp.bound_magnitude(spec, np.array([wj]), problem.constants)[0]) * (1 + TOLERANCE)
+                    Pd = None if Pd_all is None else Pd_all[keep, j]
+                    rows = _magnitude_rows(spec.kind, P_all[keep, j], Pd, H_all[j], gamma)
+                    used.update(keep.tolist())
+                finite = np.isfinite(rows[0]) & np.isfinite(rows[1]) & np.isfinite(rows[2])
+                parts.append((rows[0][finite], rows[1][finite], rows[2][finite], np.full(int(finite.sum()), k)))
+        per_freq.append(parts)
+    return Rows(Block.of(w, per_freq), np.array(sorted(used), dtype=int))
+
+
+def _min_cos(psi_lo: np.ndarray, psi_hi: np.ndarray) -> np.ndarray:
+    """min of cos over [psi_lo, psi_hi]: -1 where the interval holds an odd multiple of pi."""
+    k_lo = np.ceil((psi_lo - np.pi) / (2 * np.pi))
+    k_hi = np.floor((psi_hi - np.pi) / (2 * np.pi))
+    return np.where(k_lo <= k_hi, -1.0, np.minimum(np.cos(psi_lo), np.cos(psi_hi)))
+
+
+def allowed_magnitudes(rows: Block, ph_lo: np.ndarray, ph_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Magnitudes 20 log10 m that some loop phase in [ph_lo, ph_hi] may allow at each frequency.
+
+    Parameters
+    ----------
+    ph_lo, ph_hi : (n_boxes, n_freq) rad, the phase interval of G1(jw) per box.
+
+    Returns
+    -------
+    lo, hi : (n_boxes, n_freq, n_int) dB, sorted disjoint allowed intervals, nan-padded.
+    """
+    n, nf = ph_lo.shape
+    arg, mod = np.angle(rows.kappa)[None], np.abs(rows.kappa)[None]
+    B = 2.0 * mod * _min_cos(ph_lo[..., None] + arg, ph_hi[..., None] + arg)
+    f_lo, f_hi = qb.quadratic_forbidden(np.broadcast_to(rows.A[None], B.shape), B,
+                                        np.broadcast_to(rows.C[None], B.shape))
+    f_lo, f_hi = union(f_lo.reshape(n * nf, -1), f_hi.reshape(n * nf, -1))
+    # the complement: below the first forbidden interval, between them, above the last
+    a_lo = np.concatenate([np.full((n * nf, 1), -np.inf), f_hi], axis=1)
+    a_hi = np.concatenate([f_lo, np.full((n * nf, 1), np.nan)], axis=1)
+    a_hi = np.where(np.isnan(a_hi), np.inf, a_hi)
+    with np.errstate(invalid="ignore"):
+        valid = ~np.isnan(a_lo) & (a_hi > a_lo)
+    return np.where(valid, a_lo, np.nan).reshape(n, nf, -1), np.where(valid, a_hi, np.nan).reshape(n, nf, -1)
+
+
+def lowest_common(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The lowest point of the intersection over frequencies of unions of intervals, per box.
+
+    Parameters
+    ----------
+    lo, hi : (n_boxes, n_freq, n_int), closed intervals [lo, hi], nan-padded (any order).
+
+    Returns
+    -------
+    (n_boxes,) : the infimum of the intersection (+inf if it is empty, -inf if unbounded below). Each pass
+        moves to the next interval start at a frequency that excludes the current point, so the value is a
+        lower bound of the infimum after any number of passes (MAX_ITER).
+    """
+    lo_i = np.where(np.isnan(lo), np.inf, lo)
+    x = np.max(np.min(lo_i, axis=2), axis=1)
+    for _ in range(MAX_ITER):
+        with np.errstate(invalid="ignore"):
+            inside = np.any((lo_i <= x[:, None, None]) & (x[:, None, None] <= hi), axis=2)
+            nxt = np.min(np.where(lo_i > x[:, None, None], lo_i, np.inf), axis=2)
+        cand = np.where(inside, x[:, None], nxt)
+        new = np.max(cand, axis=1)
+        if np.all((new == x) | np.isinf(x)):
+            break
+        x = new
+    return x
+
+
+def _allowed_gains(block: Block, st: Structure, lo: np.ndarray, hi: np.ndarray, w_ref: float):
+    """Allowed intervals of 20 log10 c for the boxes at the block's frequencies, (n_boxes, n_freq, n_int)."""
+    ph_lo, ph_hi, lm_lo, lm_hi = sb.enclose(st, lo, hi, block.w, w_ref=w_ref)
+    a_lo, a_hi = allowed_magnitudes(block, ph_lo, ph_hi)
+    # m = c |G1|: log c = log m - log|G1|, over the box's range of log|G1|
+    with np.errstate(invalid="ignore"):
+        c_lo = a_lo - DB * lm_hi[..., None]
+        c_hi = a_hi - DB * lm_lo[..., None]
+    n, nf, k = c_lo.shape
+    out_lo, out_hi = union(c_lo.reshape(n * nf, k), c_hi.reshape(n * nf, k))
+    return out_lo.reshape(n, nf, -1), out_hi.reshape(n, nf, -1)
+
+
+def _pad(a: np.ndarray, k: int) -> np.ndarray:
+    return np.concatenate([a, np.full(a.shape[:2] + (k - a.shape[2],), np.nan)], axis=2)
+
+
+def lowest_gain(rows: Rows, st: Structure, lo: np.ndarray, hi: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray,
+                w_ref: float) -> np.ndarray:
+    """The lowest objective gain (natural log of c) in [c_lo, c_hi] that any shape of each box may have.
+
+    Parameters
+    ----------
+    st : the controller structure; lo, hi : (n_boxes, dimension) boxes of shapes (:mod:`.shapebox`).
+    c_lo, c_hi : (n_boxes,) natural log, the boxes' interval of the objective gain (-inf and inf allowed).
+    w_ref : the shape's normalisation (:func:`.shapebox.enclose`).
+
+    Returns
+    -------
+    (n_boxes,) natural log; +inf where no gain of the interval is allowed.
+    """
+    parts = [_allowed_gains(b, st, lo, hi, w_ref) for b in rows.blocks]
+    own = np.full((lo.shape[0], 1, 1), np.nan)  # the box's own gain interval, as one more "frequency"
+    parts.append((own.copy(), own.copy()))
+    parts[-1][0][:, 0, 0], parts[-1][1][:, 0, 0] = DB * np.asarray(c_lo, float), DB * np.asarray(c_hi, float)
+    k = max(p[0].shape[2] for p in parts)
+    a_lo = np.concatenate([_pad(p[0], k) for p in parts], axis=1)
+    a_hi = np.concatenate([_pad(p[1], k) for p in parts], axis=1)
+    return lowest_common(a_lo, a_hi) / DB
+
+
+class Cuts:
+    """Dense checks of a candidate controller on a few plants over the whole check grid, and the rows (cuts)
+    that exclude it where it fails: a candidate of the relaxation that fails a spec at a check frequency and a
+    check plant cannot be certified, and the rows of that pair join the relaxation.
+
+    Parameters
+    ----------
+    rows : the check family's rows screened (each a plant the certificate checks).
+    """
+
+    def __init__(self, problem: Problem, family: PlantFamily, rows: np.ndarray):
+        self.problem = problem
+        self.w = np.asarray(problem.grid.check, dtype=float)
+        with np.errstate(all="ignore"):
+            self.P = family.response(self.w, rows=rows)
+            self.Pd = family.response(self.w, "disturbance", rows=rows) if needs_disturbance(problem) else None
+        self.H = problem.sensor_response(self.w)
+        self.ok = np.all(np.isfinite(self.P), axis=0)
+        if self.Pd is not None:
+            self.ok &= np.all(np.isfinite(self.Pd), axis=0)
+
+    def add(self, rows: Rows, G: np.ndarray) -> int:
+        """Add to ``rows`` the cuts of the controller with response ``G`` on the check grid; the number added."""
+        problem, P, H = self.problem, self.P, self.H
+        loop = sp.Loop(P=P, G=G[None, :], F=1.0, H=H[None, :], Pd=self.Pd)
+        added = 0
+        for k, spec in enumerate(problem.specs):
+            band = sp.applies(spec, self.w) & self.ok
+            if not np.any(band):
+                continue
+            with np.errstate(all="ignore"):
+                f = np.abs(sp.closed_loop(spec.kind, loop))
+                if spec.kind == "tracking":
+                    up, low = sp.tracking_bounds(spec, self.w, problem.constants)
+                    e = np.log(np.nanmax(f, 0) / np.nanmin(f, 0)) - np.log(up / low) - 2 * TOLERANCE / DB
+                else:
+                    e_rows = f / sp.bound_magnitude(spec, self.w, problem.constants)[None, :] - 1.0 - TOLERANCE
+                    e = np.nanmax(e_rows, 0)
+            e = np.where(band & np.isfinite(e), e, -np.inf)
+            for j in _peaks(e, CUT_FREQUENCIES):
+                if float(self.w[j]) in rows.cuts and len(rows.cuts[float(self.w[j])]) > MAX_CUTS_AT:
+                    continue
+                if spec.kind == "tracking":
+                    order = np.argsort(f[:, j])
+                    pick = np.unique(np.concatenate([order[:CUT_PAIRS], order[-CUT_PAIRS:]]))
+                    up, low = sp.tracking_bounds(spec, self.w[j : j + 1], problem.constants)
+                    part = _spread_rows(P[pick, j], H[j], float(up[0] / low[0]) * 10 ** (2 * TOLERANCE / 20))
+                else:
+                    pick = np.argsort(e_rows[:, j])[::-1][:CUT_PLANTS]
+                    pick = pick[e_rows[pick, j] > 0]
+                    gamma = float(sp.bound_magnitude(spec, self.w[j : j + 1], problem.constants)[0]) * (1 + TOLERANCE)
+                    part = _magnitude_rows(spec.kind, P[pick, j], None if self.Pd is None else self.Pd[pick, j], H[j],
+                                           gamma)
+                rows.add(self.w[j], (*part, np.full(part[0].size, k)))
+                added += part[0].size
+        return added
+
+
+def _peaks(e: np.ndarray, n: int) -> np.ndarray:
+    """Indices of the ``n`` largest positive local maxima of ``e`` along frequency."""
+    left = np.concatenate([[-np.inf], e[:-1]])
+    right = np.concatenate([e[1:], [-np.inf]])
+    j = np.nonzero((e > 0) & (e >= left) & (e >= right))[0]
+    return j[np.argsort(e[j])[::-1][:n]]
