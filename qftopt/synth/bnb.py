@@ -25,6 +25,7 @@ from .instability import Instability
 TOLERANCE = 1e-3  # natural log units (0.009 dB): a box this close to the best known value is closed
 C_SCALE = 4.6  # natural log units (40 dB) of gain that weigh as a whole range of a shape variable when splitting
 SPAN = 2.3  # natural log units (20 dB): where a gain interval that is open at one end is first split
+CANDIDATES = 2  # the lowest stable centres of an evaluation that are checked densely (each may add cuts)
 BLOCK = 200_000  # (boxes x rows) per evaluation block: bounds the temporaries
 
 
@@ -49,8 +50,11 @@ def _test_gain(val: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray) -> np.ndarra
 class Search:
     """The boxes of (shape, log gain), their bounds and the best relaxation point; one evaluation per batch."""
 
-    def __init__(self, rows: rx.Rows, st: Structure, w_ref: float, unstable: Instability):
+    def __init__(self, rows: rx.Rows, st: Structure, w_ref: float, unstable: Instability, passes=None):
+        """``passes(point) -> bool``: the dense check of a candidate (shape, log gain), which adds its cuts to
+        ``rows`` when it fails; a point becomes the best known value only if it passes."""
         self.rows, self.st, self.w_ref, self.unstable = rows, st, w_ref, unstable
+        self.passes = passes or (lambda point: True)
         s_lo, s_hi = sb.root_box(st)
         self.d = s_lo.size
         self.root_lo = np.append(s_lo, -np.inf)
@@ -88,10 +92,13 @@ class Search:
             idx = np.nonzero(live & np.isfinite(val))[0]
             stable[idx] = self.unstable.stable(mid[idx], val[idx])
             good = idx[stable[idx]]
-            if good.size:
-                k = good[np.argmin(val[good])]
-                if val[k] < self.best:
-                    self.best, self.point = float(val[k]), np.append(mid[k], val[k])
+            for k in good[np.argsort(val[good])][:CANDIDATES]:
+                if val[k] >= self.best:
+                    break
+                point = np.append(mid[k], val[k])
+                if self.passes(point):
+                    self.best, self.point = float(val[k]), point
+                    break
         check = np.nonzero(live & ~stable)[0]
         if check.size:
             gone = self.unstable.excluded(lo[check, :d], hi[check, :d], lo[check, d], hi[check, d], test[check])

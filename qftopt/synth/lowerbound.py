@@ -41,7 +41,8 @@ from .structure import Layout
 
 BUDGET = 20.0  # seconds of a lower bound by default
 TOLERANCE = bnb.TOLERANCE
-BATCH = 16  # boxes split per pass (their children are evaluated together)
+BATCH = 16  # boxes split per pass (their children are evaluated together), at most
+WORK = 400_000  # (boxes x rows) per pass: fewer boxes per pass on a large relaxation, so passes stay short
 CUT_TESTS = 4  # the lowest boxes of a pass whose tested points are checked on the check grid
 DENSE_PLANTS = 64  # plants of that check
 MAX_ROWS = 200_000  # rows of the relaxation, at most, before cuts stop
@@ -146,16 +147,22 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     unstable = Instability(problem, family, stab, block, w_ref)
     cuts = rx.Cuts(problem, family, dense_rows(family, rows.used, stab))
     wc = cuts.w
+
+    def passes(x: np.ndarray) -> bool:
+        """The dense check of a candidate (shape, log gain): True when it adds no cut."""
+        if rows.size >= MAX_ROWS:
+            return True
+        return cuts.add(rows, block.evaluate(sb.controller_vector(block, x[:-1], x[-1], w_ref), 1j * wc)) == 0
+
     target = np.inf if incumbent is None else float(incumbent)
-    search = bnb.Search(rows, st, w_ref, unstable)
+    search = bnb.Search(rows, st, w_ref, unstable, passes)
     search.push(search.root_lo[None].copy(), search.root_hi[None].copy(), target)
     last = t0
     search.close(min(target, search.best) - TOLERANCE)
     while search.heap and time.perf_counter() - t0 < seconds:
-        lo, hi, tested = search.split(BATCH)
-        if rows.size < MAX_ROWS:  # a tested point that fails on the check grid adds the rows that exclude it
-            for x in tested[np.isfinite(tested[:, -1])][:CUT_TESTS]:
-                cuts.add(rows, block.evaluate(sb.controller_vector(block, x[:-1], x[-1], w_ref), 1j * wc))
+        lo, hi, tested = search.split(int(np.clip(WORK // max(rows.size, 1), 1, BATCH)))
+        for x in tested[np.isfinite(tested[:, -1])][:CUT_TESTS]:  # a failing point adds the rows that exclude it
+            passes(x)
         search.push(lo, hi, target)
         search.close(min(target, search.best) - TOLERANCE)  # the best point may have moved below every box
         if progress and time.perf_counter() - last > 2.0:

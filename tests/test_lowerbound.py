@@ -1,0 +1,126 @@
+"""The lower bound against independent optima: a brute-force NumPy scan of a two-parameter controller, the Routh
+limit of a static gain, and certified designs of bundled problems (whose objectives it must never exceed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qftopt.lti.design import Design, load
+from qftopt.lti.tf import TF
+from qftopt.problem import loader as pb
+from qftopt.synth.lowerbound import lower_bound
+from qftopt.verify.sampled import certify
+
+ROOT = Path(__file__).resolve().parents[1]
+DB = 20 / np.log(10)
+
+# a PI controller G = k (s + z)/s on second-order lags: the objective k_hf = k, two parameters (k, z)
+PI_LAG = """
+name = "pi_lag"
+[parameters]
+K = { min = 1.0, max = 2.0 }
+tau = { min = 0.1, max = 0.5 }
+[[plants]]
+name = "P"
+tf = "K / ((s + 1)*(tau*s + 1))"
+[grid]
+design = [0.05, 0.1, 0.2, 0.5, 1, 2, 5, 10]
+check = { min = 0.001, max = 1000, points = 400 }
+parameter_points = 3
+[[specs]]
+kind = "stability"
+bound = 1.3
+[[specs]]
+kind = "sensitivity"
+bound = "2*s/(s + 1)"
+[controller]
+integrators = 1
+real_zeros = 1
+box = [0.01, 100]
+[prefilter]
+[objective]
+minimize = "hf_gain"
+"""
+
+
+def brute_pi(z: np.ndarray) -> np.ndarray:
+    """For each zero z, the lowest k (to 1e-6 relative) for which G = k (s + z)/s meets both specs at every check
+    frequency for every grid plant (the nominal K = 1.5, tau = 0.3 and the 3 x 3 grid) with a stable closed loop:
+    s(s + 1)(tau s + 1) + K k (s + z) is Hurwitz iff (1 + tau)(1 + K k) > tau K k z (Routh). inf if none."""
+    w = np.geomspace(0.001, 1000, 400)
+    K, tau = np.meshgrid(np.linspace(1, 2, 3), np.linspace(0.1, 0.5, 3))
+    K, tau = np.append(1.5, K.ravel()), np.append(0.3, tau.ravel())
+    s = 1j * w[None, None, :]
+    P = K[None, :, None] / ((s + 1) * (tau[None, :, None] * s + 1))
+    W = np.abs(2 * s / (s + 1))
+
+    def ok(k, zz):  # k, zz (n,) -> (n,)
+        L = k[:, None, None] * (s + zz[:, None, None]) / s * P
+        spec = np.all(np.abs(L / (1 + L)) <= 1.3, axis=(1, 2)) & np.all(np.abs(1 / (1 + L)) <= W, axis=(1, 2))
+        routh = np.all((1 + tau) * (1 + K * k[:, None]) > tau * K * k[:, None] * zz[:, None], axis=1)
+        return spec & routh
+
+    ks = np.geomspace(1e-3, 1e3, 61)
+    f = np.stack([ok(ks, np.full(ks.size, zz)) for zz in z])
+    j = np.argmax(f, axis=1)
+    lo, hi = np.where(j > 0, ks[np.maximum(j - 1, 0)], ks[0] / 10), ks[j]
+    for _ in range(25):  # the first feasible gain, between the last infeasible one of the scan and the first feasible
+        m = np.sqrt(lo * hi)
+        good = ok(m, z)
+        lo, hi = np.where(good, lo, m), np.where(good, m, hi)
+    return np.where(f.any(axis=1), hi, np.inf)
+
+
+def test_bound_matches_a_brute_force_scan_of_a_pi_controller(tmp_path):
+    path = tmp_path / "pi_lag.toml"
+    path.write_text(PI_LAG)
+    problem = pb.load(path)
+    z = np.geomspace(0.01, 100, 81)
+    k = brute_pi(z)
+    i = int(np.argmin(k))
+    best = np.log(k[i])
+    lb = lower_bound(problem, seconds=30)
+    assert lb.status == "closed"
+    assert lb.value <= best + 1e-9  # the scan's optimum is a design: the bound never exceeds it
+    assert lb.value >= best - 0.2 / DB  # and the relaxation is tight here
+    # the scan's design passes the certificate too (with 0.01 dB to spare for the peaks between grid frequencies)
+    design = Design(TF(np.array([-z[i]]), np.array([0.0]), k[i] * 1.001), TF(np.zeros(0), np.zeros(0), 1.0))
+    assert certify(problem, design).ok
+
+
+def test_bound_of_a_static_gain_on_an_unstable_family_is_the_routh_limit():
+    """problems/unstable_family.toml: stable iff k C a > 2.5 (Routh); at w = 0 the margin |T| <= 2.1 then needs
+    k C a/(k C a - 2.5) <= 2.1, so C >= 2.5 * 2.1 / (1.1 * min k a) = 47.727 (the file's own derivation)."""
+    problem = pb.load(ROOT / "problems" / "unstable_family.toml")
+    lb = lower_bound(problem, seconds=20)
+    limit = np.log(2.5 * 2.1 / (1.1 * 0.1))
+    assert lb.status == "closed"
+    assert limit - 0.05 / DB <= lb.value <= limit
+    design = Design(TF(np.zeros(0), np.zeros(0), np.exp(limit) * 1.001), TF(np.zeros(0), np.zeros(0), 1.0))
+    assert certify(problem, design).ok
+
+
+@pytest.mark.parametrize("name, design", [("qft_toolbox_ex2", "qft_toolbox_ex2"), ("pump_actuator", "pump_actuator")])
+def test_bound_never_exceeds_a_certified_design(name, design):
+    problem = pb.load(ROOT / "problems" / f"{name}.toml")
+    d = load(ROOT / "docs" / "designs" / f"{design}.json")
+    assert certify(problem, d).ok
+    g = d.controller
+    if problem.objective.minimize == "hf_gain":
+        objective = np.log(g.gain)
+    else:
+        objective = np.log(abs(g.freqresp(problem.objective.frequency)))
+    lb = lower_bound(problem, seconds=2)
+    assert lb.value <= objective
+    assert lb.status in ("closed", "unfinished")
+    assert ("unfinished" in lb.describe()) == (lb.status == "unfinished")
+
+
+def test_objectives_without_a_bound_say_so():
+    problem = pb.load(ROOT / "problems" / "mass_spring.toml")  # minimize = noise_effort
+    lb = lower_bound(problem, seconds=1)
+    assert lb.status == "unsupported" and lb.value == -np.inf
+    assert "no lower bound" in lb.describe()
