@@ -3,6 +3,11 @@
 The reference is a hypothesis like any other start, never a requirement: every other
 start comes from the bounds-first global stage (:mod:`.shaping`), which needs only the
 specifications and the structure.
+
+A warm start (``initial``) may have a smaller structure than the problem's: a structure with more real
+zeros and poles (or zero and pole pairs) contains it, and the design is embedded with each extra zero
+cancelling an extra pole at the same corner (:func:`embed`), so the start is the very same controller and
+prefilter. A richer structure can then begin where the smaller one ended.
 """
 
 from __future__ import annotations
@@ -11,27 +16,68 @@ import numpy as np
 
 from ..errors import ProblemError
 from ..lti.design import Design, reference
+from ..lti.tf import TF
 from ..problem.model import Problem
 from . import shaping
 from .screen import Screen
-from .structure import Layout
+from .structure import Block, Layout
 
 
 def reference_point(problem: Problem, layout: Layout) -> np.ndarray | None:
     """The [reference] design as an NLP vector, or None if it has another structure."""
     if problem.reference is None:
         return None
-    return design_point(layout, reference(problem))
+    return exact_point(layout, reference(problem))
 
 
-def design_point(layout: Layout, design: Design) -> np.ndarray | None:
-    """A design as an NLP vector (clipped to the box), or None if it has another structure."""
+def exact_point(layout: Layout, design: Design) -> np.ndarray | None:
+    """A design of the layout's own structure as an NLP vector (clipped to the box), or None."""
     try:
         x = np.concatenate([layout.controller.from_tf(design.controller, "controller"),
                             layout.prefilter.from_tf(design.prefilter, "prefilter")])
     except ProblemError:
         return None
     return layout.clip(x)
+
+
+def design_point(layout: Layout, design: Design) -> np.ndarray | None:
+    """A design as an NLP vector (clipped to the box): of the layout's structure, or of a structure it contains
+    (:func:`embed`); None otherwise."""
+    x = exact_point(layout, design)
+    if x is not None:
+        return x
+    parts = [embed(b, tf) for b, tf in ((layout.controller, design.controller), (layout.prefilter, design.prefilter))]
+    return None if any(p is None for p in parts) else layout.clip(np.concatenate(parts))
+
+
+def _counts(tf: TF) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(integrators, real zeros, real poles, upper zero pairs, upper pole pairs) of a zero-pole-gain form."""
+    p_all = tf.poles[tf.poles != 0]
+    return (int(np.sum(tf.poles == 0)), tf.zeros[tf.zeros.imag == 0].real, p_all[p_all.imag == 0].real,
+            tf.zeros[tf.zeros.imag > 0], p_all[p_all.imag > 0])
+
+
+def embed(block: Block, tf: TF) -> np.ndarray | None:
+    """The block's variables for ``tf`` when the block's structure contains tf's: the same integrators, at least
+    as many real zeros and poles and zero and pole pairs, the extra real zeros as many as the extra real poles
+    and the extra zero pairs as many as the extra pole pairs. Each extra zero sits on an extra pole, at the
+    geometric middle of the box (a pair: at its damping range's middle), so the block's response is tf's.
+    None if the structure does not contain tf's, or if tf has a zero or pole in the right half-plane."""
+    st = block.structure
+    n_i, zr, pr, zc, pc = _counts(tf)
+    extra_r, extra_c = st.real_zeros - zr.size, st.complex_zeros - zc.size
+    if (n_i != st.integrators or extra_r < 0 or extra_c < 0 or st.real_poles - pr.size != extra_r
+            or st.complex_poles - pc.size != extra_c or np.any(zr >= 0) or np.any(pr >= 0)):
+        return None
+    corner = -np.sqrt(st.box[0] * st.box[1])
+    zeta = 0.5 * (st.damping[0] + st.damping[1])
+    pair = corner * (zeta + 1j * np.sqrt(max(0.0, 1 - zeta**2)))
+    zeros = np.concatenate([tf.zeros, np.full(extra_r, corner), np.repeat([pair, np.conj(pair)], extra_c)])
+    poles = np.concatenate([tf.poles, np.full(extra_r, corner), np.repeat([pair, np.conj(pair)], extra_c)])
+    try:
+        return block.from_tf(TF(zeros.astype(complex), poles.astype(complex), tf.gain), "initial")
+    except ProblemError:
+        return None
 
 
 def initial_points(problem: Problem, layout: Layout, screen: Screen, n: int, seed: int,
