@@ -7,7 +7,7 @@ the box leaves the search when its bound is +inf or when no controller in it is 
 relaxation's stability plants (:class:`.instability.Instability`). Each box's centre shape is tested at its
 own lowest gain: a stable point is a point of the relaxation, and the lowest such point is the best known
 value. The box of lowest bound is halved along its widest side relative to the root box (a gain interval
-weighs C_SCALE per unit; an open one is cut SPAN inside its finite end, or at the tested gain).
+weighs C_SCALE per unit; an open one is cut SPAN inside its finite end).
 """
 
 from __future__ import annotations
@@ -118,9 +118,9 @@ class Search:
             self.count += 1
 
     def split(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pop the ``n`` lowest boxes and halve each along its widest side relative to the root box (the gain
-        at its tested point when the gain's interval is the widest); the children, and the tested points
-        (centre shape, gain) of the popped boxes."""
+        """Pop the ``n`` lowest boxes and halve each along its widest side relative to the root box (an open gain
+        interval SPAN inside its finite end); the children, and the tested points (centre shape, gain) of the
+        popped boxes."""
         picks = [heapq.heappop(self.heap) for _ in range(min(n, len(self.heap)))]
         lo = np.array([p[2] for p in picks])
         hi = np.array([p[3] for p in picks])
@@ -132,10 +132,7 @@ class Search:
         a, b = lo[r, d], hi[r, d]
         with np.errstate(invalid="ignore"):
             mid = 0.5 * (a + b)
-            # the gain: at the tested point when it is inside, else SPAN inside an open end
-            mid = np.where(np.isfinite(mid), mid, _test_gain(np.full(a.shape, np.nan), a, b))
-            inside = (d == self.d) & (test > a + 1e-3 * (b - a)) & (test < b - 1e-3 * (b - a))
-        mid = np.where(inside, test, mid)
+        mid = np.where(np.isfinite(mid), mid, _test_gain(np.full(a.shape, np.nan), a, b))
         lo2, hi2 = lo.copy(), hi.copy()
         hi[r, d] = mid
         lo2[r, d] = mid

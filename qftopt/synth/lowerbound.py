@@ -117,7 +117,7 @@ def dense_rows(family: fam.PlantFamily, used: np.ndarray, stab: np.ndarray) -> n
 
 
 def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | None = None,
-                frequencies: np.ndarray | None = None, progress=None) -> LowerBound:
+                frequencies: np.ndarray | None = None, progress=None, max_boxes: int | None = None) -> LowerBound:
     """A lower bound on the objective of every certified design of the problem's controller structure.
 
     Parameters
@@ -128,6 +128,7 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     frequencies : rad/s, the relaxation's frequencies (each moved to its nearest check-grid point); default
         the design grid.
     progress : callable(str) for progress lines.
+    max_boxes : stop after about this many boxes too (a budget that does not depend on the machine's load).
 
     Returns
     -------
@@ -159,7 +160,7 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     search.push(search.root_lo[None].copy(), search.root_hi[None].copy(), target)
     last = t0
     search.close(min(target, search.best) - TOLERANCE)
-    while search.heap and time.perf_counter() - t0 < seconds:
+    while search.heap and time.perf_counter() - t0 < seconds and (max_boxes is None or search.count < max_boxes):
         lo, hi, tested = search.split(int(np.clip(WORK // max(rows.size, 1), 1, BATCH)))
         for x in tested[np.isfinite(tested[:, -1])][:CUT_TESTS]:  # a failing point adds the rows that exclude it
             passes(x)

@@ -52,18 +52,26 @@ def groups(st: Structure) -> list[list[int]]:
 
 
 def _real(v_lo, v_hi, w_a, w_b, w_ref):
-    """Phase and log-magnitude ranges of (jw + z), z = exp(v) in the box, w in [w_a, w_b]; divided by
-    |j w_ref + z| when ``w_ref`` is finite. Arrays broadcast: v (n, 1), w (1, n_freq)."""
+    """Ranges of the phase, of log|jw + z| and of log|jw + z| - log w (bounded as w -> infinity), for z = exp(v)
+    in the box and w in [w_a, w_b]; both magnitudes less log|j w_ref + z| when ``w_ref`` is finite. Arrays
+    broadcast: v (n, 1), w (1, n_freq)."""
     z_lo, z_hi = np.exp(v_lo), np.exp(v_hi)
     ph = (np.arctan2(w_a, z_hi), np.arctan2(w_b, z_lo))  # rising in w, falling in z
 
+    def ref(z):
+        return 0.0 if np.isinf(w_ref) else 0.5 * np.log(w_ref * w_ref + z * z)
+
     def mag(w, z):
         with np.errstate(over="ignore"):
-            out = 0.5 * np.log(w * w + z * z)
-        return out if np.isinf(w_ref) else out - 0.5 * np.log(w_ref * w_ref + z * z)
+            return 0.5 * np.log(w * w + z * z) - ref(z)
 
-    # rising in w; monotone in z for each w
-    return ph, (np.minimum(mag(w_a, z_lo), mag(w_a, z_hi)), np.maximum(mag(w_b, z_lo), mag(w_b, z_hi)))
+    def reduced(w, z):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            return 0.5 * np.log1p((z / w) ** 2) - ref(z)
+
+    # each is monotone in w (rising, falling) and monotone in z for each w
+    return ph, (np.minimum(mag(w_a, z_lo), mag(w_a, z_hi)), np.maximum(mag(w_b, z_lo), mag(w_b, z_hi))), \
+        (np.minimum(reduced(w_b, z_lo), reduced(w_b, z_hi)), np.maximum(reduced(w_a, z_lo), reduced(w_a, z_hi)))
 
 
 def _pair_phase(wn, zeta, w):
@@ -89,21 +97,32 @@ def _pair_m2_range(t_lo, t_hi, z_lo, z_hi, u_a, u_b):
     return _m2(t, u, z_lo), hi
 
 
+def _reduced_range(t_lo, t_hi, z_lo, z_hi, u_a, u_b):
+    """Exact range of (v - 1)^2 + 4 zeta^2 v, v = t/u = (wn/w)^2 (a pair's |.|^2 / w^4): rising in zeta,
+    convex in v, whose range over the box is [t_lo/u_b, t_hi/u_a]."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v_lo, v_hi = np.where(np.isinf(u_b), 0.0, t_lo / u_b), np.where(u_a == 0, np.inf, t_hi / u_a)
+    f = lambda v, z: np.where(np.isinf(v), np.inf, (v - 1.0) ** 2 + 4.0 * z * z * v)
+    return f(np.clip(1.0 - 2.0 * z_lo * z_lo, v_lo, v_hi), z_lo), np.maximum(f(v_lo, z_hi), f(v_hi, z_hi))
+
+
 def _pair(v_lo, v_hi, z_lo, z_hi, w_a, w_b, w_ref):
-    """Phase and log-magnitude ranges of (jw)^2 + 2 zeta wn jw + wn^2, wn = exp(v); divided by its magnitude
-    at ``w_ref`` when that is finite."""
+    """Ranges of the phase, of log|(jw)^2 + 2 zeta wn jw + wn^2| and of that less 2 log w, wn = exp(v); both
+    magnitudes less the pair's log-magnitude at ``w_ref`` when that is finite."""
     wn_lo, wn_hi = np.exp(v_lo), np.exp(v_hi)
     lows = [_pair_phase(wn, z, w_a) for wn in (wn_lo, wn_hi) for z in (z_lo, z_hi)]
     highs = [_pair_phase(wn, z, w_b) for wn in (wn_lo, wn_hi) for z in (z_lo, z_hi)]
     ph = (np.minimum.reduce(lows), np.maximum.reduce(highs))
     t_lo, t_hi = wn_lo * wn_lo, wn_hi * wn_hi
+    u_a, u_b = w_a * w_a, w_b * w_b
     with np.errstate(divide="ignore", over="ignore"):
-        m_lo, m_hi = (0.5 * np.log(m) for m in _pair_m2_range(t_lo, t_hi, z_lo, z_hi, w_a * w_a, w_b * w_b))
+        m_lo, m_hi = (0.5 * np.log(m) for m in _pair_m2_range(t_lo, t_hi, z_lo, z_hi, u_a, u_b))
+        d_lo, d_hi = (0.5 * np.log(m) for m in _reduced_range(t_lo, t_hi, z_lo, z_hi, u_a, u_b))
         if not np.isinf(w_ref):
             u = w_ref * w_ref
             r_lo, r_hi = (0.5 * np.log(m) for m in _pair_m2_range(t_lo, t_hi, z_lo, z_hi, u, u))
-            m_lo, m_hi = m_lo - r_hi, m_hi - r_lo
-    return ph, (m_lo, m_hi)
+            m_lo, m_hi, d_lo, d_hi = m_lo - r_hi, m_hi - r_lo, d_lo - r_hi, d_hi - r_lo
+    return ph, (m_lo, m_hi), (d_lo, d_hi)
 
 
 def enclose(st: Structure, lo: np.ndarray, hi: np.ndarray, w_a: np.ndarray, w_b: np.ndarray | None = None,
@@ -148,11 +167,23 @@ def enclose(st: Structure, lo: np.ndarray, hi: np.ndarray, w_a: np.ndarray, w_b:
             parts.append((_pair(lo[:, col, None], hi[:, col, None], lo[:, col + 1, None], hi[:, col + 1, None],
                                 w_a, w_b, w_ref), sign))
             col += 2
-    for ((p0, p1), (m0, m1)), sign in parts:
+    # the second form: each factor's log-magnitude less deg log w, plus -r log w in total (r the relative
+    # degree; and n_i log w_ref of the gain_at normalisation): its terms stay bounded as w -> infinity, where
+    # the first form's diverge against each other
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = st.relative_degree
+        rd_lo = np.broadcast_to(-r * np.log(w_b) if r else 0.0, out_shape) + st.integrators * ref
+        rd_hi = np.broadcast_to(-r * np.log(w_a) if r else 0.0, out_shape) + st.integrators * ref
+    for ((p0, p1), (m0, m1), (d0, d1)), sign in parts:
         if sign > 0:
-            ph_lo, ph_hi, lm_lo, lm_hi = ph_lo + p0, ph_hi + p1, lm_lo + m0, lm_hi + m1
+            ph_lo, ph_hi, lm_lo, lm_hi, rd_lo, rd_hi = ph_lo + p0, ph_hi + p1, lm_lo + m0, lm_hi + m1, rd_lo + d0, \
+                rd_hi + d1
         else:
-            ph_lo, ph_hi, lm_lo, lm_hi = ph_lo - p1, ph_hi - p0, lm_lo - m1, lm_hi - m0
+            ph_lo, ph_hi, lm_lo, lm_hi, rd_lo, rd_hi = ph_lo - p1, ph_hi - p0, lm_lo - m1, lm_hi - m0, rd_lo - d1, \
+                rd_hi - d0
+    with np.errstate(invalid="ignore"):
+        lm_lo = np.fmax(lm_lo, rd_lo)  # both forms hold; nan (inf - inf) in one leaves the other
+        lm_hi = np.fmin(lm_hi, rd_hi)
     out = (ph_lo - WIDEN, ph_hi + WIDEN, lm_lo - WIDEN, lm_hi + WIDEN)
     return tuple(a[:, 0] for a in out) if paired else out
 
