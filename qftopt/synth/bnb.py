@@ -23,7 +23,8 @@ from . import shapebox as sb
 from .instability import Instability
 
 TOLERANCE = 1e-3  # natural log units (0.009 dB): a box this close to the best known value is closed
-C_SCALE = 4.6  # natural log units (40 dB) of gain that weigh as a whole range of a shape variable when splitting
+C_SCALE = 73.6  # natural log units (640 dB) of gain that weigh as a whole range of a shape variable when splitting:
+# a finite gain interval is hardly ever split (splitting the shape raised the bound faster on every problem tried)
 SPAN = 2.3  # natural log units (20 dB): where a gain interval that is open at one end is first split
 CANDIDATES = 2  # the lowest stable centres of an evaluation that are checked densely (each may add cuts)
 BLOCK = 200_000  # (boxes x rows) per evaluation block: bounds the temporaries
