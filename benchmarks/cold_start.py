@@ -3,14 +3,24 @@ solved at 1, 2, 4 (the default), 8 and 64 starts: certified or not, objective, w
 of single starts that the screen certified.
 
     python benchmarks/cold_start.py [--starts 1,2,4,8,64] [--problems pump_actuator,...]
+    python benchmarks/cold_start.py --optimality [--bound-seconds 60] [--problems ...]
 
 Each solve runs in this process with the CLI's defaults otherwise (seed 0, 2 worker processes).
+
+``--optimality`` (issue 17) prints instead, per problem with a bounded objective: the default solve's
+objective, the lower bound (:func:`qftopt.synth.lowerbound.lower_bound`, started with that objective as the
+incumbent, "unfinished" when the budget ends first) and the gap; then the richer structures, one more real
+zero and real pole on the controller and, separately, on the prefilter (the relative degree unchanged, so
+the objective stays comparable), solved at default flags cold and warm from the bundled design (embedded
+with the extra zero cancelling the extra pole, :func:`qftopt.synth.start.embed`), each against the bundled
+objective: "never worse" holds within 0.05 dB. Wall times are loaded times: the `uptime` load is printed.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import time
 from pathlib import Path
 
@@ -18,6 +28,7 @@ import numpy as np
 
 from qftopt.problem import loader as pb
 from qftopt.synth import solve
+from qftopt.synth.lowerbound import lower_bound
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,12 +65,79 @@ def objective_text(problem: pb.Problem, sol) -> str:
     return f"{problem.objective.minimize} = {sol.best.objective:.4f}"
 
 
+DB = 20 / np.log(10)
+WORSE_DB = 0.05  # a richer structure ends at most this much above the bundled one
+BUNDLED = "pump_actuator,qft_toolbox_ex1,qft_toolbox_ex2,acc_benchmark,thompson_nwokah_aircraft,delay_pi,unstable_family"
+
+
+def richer(problem: pb.Problem, which: str) -> pb.Problem:
+    """The problem with one more real zero and one more real pole on the controller or the prefilter."""
+    st = getattr(problem, which)
+    return dataclasses.replace(problem, **{which: dataclasses.replace(st, real_zeros=st.real_zeros + 1,
+                                                                      real_poles=st.real_poles + 1)})
+
+
+def _load() -> str:
+    try:
+        return ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    except OSError:
+        return "n/a"
+
+
+def _objective_db(sol) -> str:
+    return f"{DB * sol.best.objective:.3f}" if sol.ok else sol.status
+
+
+def optimality(names: list[str], bound_seconds: float) -> None:
+    print("| problem | objective dB | lower bound dB | bound status | gap dB | wall s (solve, bound) | load |")
+    print("|---|---:|---:|---|---:|---:|---|")
+    solved = {}
+    for name in names:
+        problem = dataclasses.replace(pb.load(ROOT / "problems" / f"{name}.toml"), reference=None)
+        t0 = time.perf_counter()
+        sol = solve(problem, jobs=2)
+        t1 = time.perf_counter()
+        solved[name] = (problem, sol)
+        if not sol.ok:
+            print(f"| {name} | {sol.status} | | | | {t1 - t0:.1f} | {_load()} |", flush=True)
+            continue
+        # the bound is of the structure the design has: a design with corners removed at the box edge has its own
+        bounded = dataclasses.replace(problem, controller=dataclasses.replace(
+            problem.controller, **sol.resolved["structure"]["controller"])) if sol.resolved else problem
+        lb = lower_bound(bounded, seconds=bound_seconds, incumbent=sol.best.objective)
+        t2 = time.perf_counter()
+        gap = "" if lb.status == "unsupported" else f"{lb.gap_db(sol.best.objective):.3f}"
+        value = "" if lb.status == "unsupported" else f"{lb.value_db:.3f}"
+        print(f"| {name} | {_objective_db(sol)} | {value} | {lb.status} | {gap} | {t1 - t0:.1f}, {t2 - t1:.1f} | "
+              f"{_load()} |", flush=True)
+    print()
+    print("| problem | structure | bundled dB | cold dB | warm from bundled dB | never worse (warm, cold) | load |")
+    print("|---|---|---:|---:|---:|---|---|")
+    for name in names:
+        problem, sol = solved[name]
+        if not sol.ok:
+            continue
+        for which in ("controller", "prefilter"):
+            rich = richer(problem, which)
+            cold = solve(rich, jobs=2)
+            warm = solve(rich, jobs=2, initial=sol.design)
+            ok = [r.ok and DB * (r.best.objective - sol.best.objective) <= WORSE_DB for r in (warm, cold)]
+            print(f"| {name} | {which} +1 zero +1 pole | {_objective_db(sol)} | {_objective_db(cold)} | "
+                  f"{_objective_db(warm)} | {', '.join('yes' if o else 'no' for o in ok)} | {_load()} |", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--starts", default="1,2,4,8,64")
-    ap.add_argument("--problems", default="pump_actuator,qft_toolbox_ex2,mass_spring")
+    ap.add_argument("--problems", default=None, help="comma-separated bundled problem names")
     ap.add_argument("--variant-starts", default="1,2,4,8", help="start counts for the pump's structure variants")
+    ap.add_argument("--optimality", action="store_true", help="objective, lower bound, gap and richer structures")
+    ap.add_argument("--bound-seconds", type=float, default=60.0, help="time budget of each lower bound")
     args = ap.parse_args()
+    if args.optimality:
+        optimality((args.problems or BUNDLED).split(","), args.bound_seconds)
+        return
+    args.problems = args.problems or "pump_actuator,qft_toolbox_ex2,mass_spring"
     counts = [int(s) for s in args.starts.split(",")]
     print("| problem | starts | status | objective | wall s | single starts certified by the screen |")
     print("|---|---:|---|---|---:|---:|")

@@ -44,7 +44,8 @@ def _test_gain(val: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray) -> np.ndarra
     """A finite gain of each box where its centre is tested: the centre shape's lowest gain, else a point
     SPAN inside the box's finite end, else 0."""
     inside = np.where(np.isfinite(c_hi), c_hi - SPAN, np.where(np.isfinite(c_lo), c_lo + SPAN, 0.0))
-    inside = np.where(np.isfinite(c_lo) & np.isfinite(c_hi), 0.5 * (c_lo + c_hi), inside)
+    with np.errstate(invalid="ignore"):  # -inf + inf where the interval is open at both ends
+        inside = np.where(np.isfinite(c_lo) & np.isfinite(c_hi), 0.5 * (c_lo + c_hi), inside)
     return np.where(np.isfinite(val), val, inside)
 
 
