@@ -82,7 +82,7 @@ def test_bound_matches_a_brute_force_scan_of_a_pi_controller(tmp_path):
     k = brute_pi(z)
     i = int(np.argmin(k))
     best = np.log(k[i])
-    lb = lower_bound(problem, seconds=30)
+    lb = lower_bound(problem, seconds=600, max_boxes=4000)  # a box budget: the same result at any load
     assert lb.status == "closed"
     assert lb.value <= best + 1e-9  # the scan's optimum is a design: the bound never exceeds it
     assert lb.value >= best - 0.2 / DB  # and the relaxation is tight here
@@ -95,7 +95,7 @@ def test_bound_of_a_static_gain_on_an_unstable_family_is_the_routh_limit():
     """problems/unstable_family.toml: stable iff k C a > 2.5 (Routh); at w = 0 the margin |T| <= 2.1 then needs
     k C a/(k C a - 2.5) <= 2.1, so C >= 2.5 * 2.1 / (1.1 * min k a) = 47.727 (the file's own derivation)."""
     problem = pb.load(ROOT / "problems" / "unstable_family.toml")
-    lb = lower_bound(problem, seconds=20)
+    lb = lower_bound(problem, seconds=600, max_boxes=400)
     limit = np.log(2.5 * 2.1 / (1.1 * 0.1))
     assert lb.status == "closed"
     assert limit - 0.05 / DB <= lb.value <= limit
@@ -113,7 +113,7 @@ def test_bound_never_exceeds_a_certified_design(name, design):
         objective = np.log(g.gain)
     else:
         objective = np.log(abs(g.freqresp(problem.objective.frequency)))
-    lb = lower_bound(problem, seconds=2)
+    lb = lower_bound(problem, seconds=600, max_boxes=60)
     assert lb.value <= objective
     assert lb.status in ("closed", "unfinished")
     assert ("unfinished" in lb.describe()) == (lb.status == "unfinished")

@@ -16,7 +16,7 @@ from qftopt.problem.model import Structure
 from qftopt.qft import family as fam
 from qftopt.synth import relaxation as rx
 from qftopt.synth import shapebox as sb
-from qftopt.synth.instability import Instability, PlantCells
+from qftopt.synth.instability import UNSTABLE, Instability, PlantCells
 from qftopt.synth.structure import Layout
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,6 +51,7 @@ def test_shape_enclosure_holds_every_sampled_shape_and_frequency(w_ref):
         cells = [(lo_w, lo_w * 10 ** rng.uniform(0, 1)), (0.0, lo_w), (lo_w, np.inf)]
         wa, wb = np.array([c[0] for c in cells]), np.array([c[1] for c in cells])
         ph_lo, ph_hi, lm_lo, lm_hi = sb.enclose(ST, a[None], b[None], wa, wb, w_ref)
+        assert np.isfinite(lm_hi[0, 2])  # towards infinity the magnitude falls as w^-r: bounded above
         for _ in range(40):
             x = rng.uniform(a, b)
             for j, (c0, c1) in enumerate(cells):
@@ -201,8 +202,8 @@ def test_zero_exclusion_leaves_out_only_unstable_gains():
     excluded_any = False
     for _ in range(40):
         c_lo, c_hi = np.sort(rng.uniform(-3, 6, 2))
-        got = test.excluded(np.zeros((1, 0)), np.zeros((1, 0)), np.array([c_lo]), np.array([c_hi]),
-                            np.array([0.5 * (c_lo + c_hi)]))[0]
+        right = test.margins(np.zeros((1, 0)), np.array([0.5 * (c_lo + c_hi)])) > UNSTABLE
+        got = test.excluded(np.zeros((1, 0)), np.zeros((1, 0)), np.array([c_lo]), np.array([c_hi]), right)[0]
         if got:  # every gain of the interval is unstable with one tested plant
             excluded_any = True
             C = np.exp(np.linspace(c_lo, c_hi, 50))
@@ -210,5 +211,6 @@ def test_zero_exclusion_leaves_out_only_unstable_gains():
     assert excluded_any
     # far inside the unstable region (C k a < 2.5 for the plant of smallest k a) the test succeeds
     c = np.log(2.5 / ka.min())
-    assert test.excluded(np.zeros((1, 0)), np.zeros((1, 0)), np.array([c - 2]), np.array([c - 1]),
-                         np.array([c - 1.5]))[0]
+    right = test.margins(np.zeros((1, 0)), np.array([c - 1.5])) > UNSTABLE
+    assert right.any()
+    assert test.excluded(np.zeros((1, 0)), np.zeros((1, 0)), np.array([c - 2]), np.array([c - 1]), right)[0]

@@ -20,7 +20,7 @@ import numpy as np
 from ..problem.model import Structure
 from . import relaxation as rx
 from . import shapebox as sb
-from .instability import Instability
+from .instability import UNSTABLE, Instability
 
 TOLERANCE = 1e-3  # natural log units (0.009 dB): a box this close to the best known value is closed
 C_SCALE = 73.6  # natural log units (640 dB) of gain that weigh as a whole range of a shape variable when splitting:
@@ -89,22 +89,24 @@ class Search:
         lo[:, d] = np.maximum(lo[:, d], bound)
         test = _test_gain(val, lo[:, d], hi[:, d])
         live = bound < np.inf
+        idx = np.nonzero(live)[0]
+        m = self.unstable.margins(mid[idx], test[idx])
         stable = np.zeros(n, bool)
-        if np.any(live & np.isfinite(val)):
-            idx = np.nonzero(live & np.isfinite(val))[0]
-            stable[idx] = self.unstable.stable(mid[idx], val[idx])
-            good = idx[stable[idx]]
-            for k in good[np.argsort(val[good])][:CANDIDATES]:
-                if val[k] >= self.best:
-                    break
-                point = np.append(mid[k], val[k])
-                if self.passes(point):
-                    self.best, self.point = float(val[k]), point
-                    break
-        check = np.nonzero(live & ~stable)[0]
-        if check.size:
-            gone = self.unstable.excluded(lo[check, :d], hi[check, :d], lo[check, d], hi[check, d], test[check])
-            bound[check[gone]] = np.inf
+        stable[idx] = np.all(m < -UNSTABLE, axis=1)
+        good = idx[stable[idx] & np.isfinite(val[idx])]
+        for k in good[np.argsort(val[good])][:CANDIDATES]:
+            if val[k] >= self.best:
+                break
+            point = np.append(mid[k], val[k])
+            if self.passes(point):
+                self.best, self.point = float(val[k]), point
+                break
+        right = m > UNSTABLE
+        check = np.any(right, axis=1)
+        if np.any(check):
+            gone = self.unstable.excluded(lo[idx[check], :d], hi[idx[check], :d], lo[idx[check], d], hi[idx[check], d],
+                                          right[check])
+            bound[idx[check][gone]] = np.inf
             self.pruned += int(gone.sum())
         return bound, test
 

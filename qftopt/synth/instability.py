@@ -20,6 +20,8 @@ poles cannot be computed, are not used.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from ..problem import expr as ex
@@ -34,7 +36,7 @@ DEPTH = 10  # halvings of a cell that fails the test
 MAX_CELLS = 512  # failing cells per (box, plant) test at one depth; more leaves the box undecided
 SHRINK = 0.7  # a halving must shrink the failing cells' width (decades) by this factor, or the test gives up
 SPLIT_AT_ZERO = 1.0 / 16  # [0, b] halves at b/16, [a, inf] at 16 a
-UNSTABLE = 1e-9  # a root counts as right of the axis when Re p > UNSTABLE (1 + |p|)
+UNSTABLE = 1e-9  # a root counts as right of the axis when Re p > UNSTABLE (1 + |p|), left below -UNSTABLE (1 + |p|)
 
 
 def _arg_range(re, im) -> tuple[np.ndarray, np.ndarray]:
@@ -129,6 +131,22 @@ def _misses_minus_one(ph_lo, ph_hi, lm_lo, lm_hi) -> np.ndarray:
         return (lm_hi < 0) | (lm_lo > 0) | (np.isfinite(ph_lo) & np.isfinite(ph_hi) & (k_lo > k_hi))
 
 
+class _Cached(fam.PlantFamily):
+    """A plant family whose polynomials are formed once (the closed-loop poles of many controllers need them)."""
+
+    @classmethod
+    def of(cls, family: fam.PlantFamily) -> _Cached:
+        return cls(family.problem, family.model, family.values, family.nominal)
+
+    @cached_property
+    def _all(self) -> tuple[np.ndarray, np.ndarray]:
+        return super().polynomials()
+
+    def polynomials(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        num, den = self._all
+        return (num, den) if rows is None else (num[rows], den[rows])
+
+
 class Instability:
     """Zero exclusion for boxes of (shape, log gain) against a few plants of the check family.
 
@@ -152,7 +170,7 @@ class Instability:
                 continue
             self.plants.append(cells)
             self.rows.append(int(r))
-        self.family = subset(family, np.array(self.rows, dtype=int)) if self.rows else None
+        self.family = _Cached.of(subset(family, np.array(self.rows, dtype=int))) if self.rows else None
         wc = np.asarray(problem.grid.check, dtype=float)
         edges = np.geomspace(wc[0], wc[-1], int(np.ceil(PER_DECADE * np.log10(wc[-1] / wc[0]))) + 1)
         self.a = np.concatenate([[0.0], edges])
@@ -162,9 +180,10 @@ class Instability:
     def active(self) -> bool:
         return bool(self.plants)
 
-    def max_real(self, shapes: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """(n, n_plants) the largest real part of the closed-loop poles for controllers (shape, c), each less
-        UNSTABLE (1 + |p|): > 0 is a root right of the axis; -inf where c is not finite."""
+    def margins(self, shapes: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """(n, n_plants): for the controllers (shape, c) and each tested plant, the largest Re p / (1 + |p|) over
+        the closed-loop poles p; -inf where c is not finite. Above UNSTABLE: a root right of the axis; every
+        one below -UNSTABLE: stable (a root on the axis is neither)."""
         out = np.full((shapes.shape[0], len(self.plants)), -np.inf)
         for i, (x, cl) in enumerate(zip(shapes, c)):
             if not np.isfinite(cl):
@@ -172,32 +191,19 @@ class Instability:
             tf = self.block.to_tf(sb.controller_vector(self.block, x, cl, self.w_ref))
             poles = fam.closed_loop_poles(self.family, tf)
             with np.errstate(invalid="ignore"):
-                scaled = np.where(np.isnan(poles.real), -np.inf, poles.real - UNSTABLE * (1 + np.abs(poles)))
+                scaled = np.where(np.isnan(poles.real), -np.inf, poles.real / (1 + np.abs(poles)))
             out[i] = np.max(scaled, axis=1, initial=-np.inf)
         return out
 
-    def stable(self, shapes: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """(n,) whether every tested plant's closed loop is stable for (shape, c): every pole at
-        Re p < -UNSTABLE (1 + |p|) (a root on the axis is not stable)."""
-        if not self.active:
-            return np.ones(shapes.shape[0], bool)
-        out = np.ones(shapes.shape[0], bool)
-        for i, (x, cl) in enumerate(zip(shapes, c)):
-            tf = self.block.to_tf(sb.controller_vector(self.block, x, cl, self.w_ref))
-            poles = fam.closed_loop_poles(self.family, tf)
-            with np.errstate(invalid="ignore"):
-                out[i] = bool(np.all(np.isnan(poles) | (poles.real < -UNSTABLE * (1 + np.abs(poles)))))
-        return out
-
     def excluded(self, lo: np.ndarray, hi: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray,
-                 c_test: np.ndarray) -> np.ndarray:
+                 right: np.ndarray) -> np.ndarray:
         """(n,) whether no controller of each box (shapes lo..hi, log gain c_lo..c_hi) is stable with some
-        tested plant: the box's member (centre shape, ``c_test``) is unstable with it, and 1 + L misses 0 over
-        the whole box and band."""
+        tested plant: ``right`` (n, n_plants), a member of the box has a closed-loop root right of the axis with
+        that plant (:meth:`margins` > UNSTABLE), and 1 + L misses 0 over the whole box and band."""
         out = np.zeros(lo.shape[0], bool)
         if not self.active:
             return out
-        box, plant = np.nonzero(self.max_real(0.5 * (lo + hi), c_test) > 0)
+        box, plant = np.nonzero(right)
         if box.size:
             done = self._misses(lo[box], hi[box], c_lo[box], c_hi[box], plant)
             out[box[done]] = True

@@ -22,7 +22,7 @@ gains c that some shape of the box might use; its lowest point bounds the object
 A design certified by the sampled certificate meets every spec at every check frequency for every plant of
 the check family, to the certificate's tolerance; the pairs here are such plants at such frequencies, with
 the bounds widened by that tolerance, so no certified design of the structure is excluded. Closed-loop
-stability is not part of the relaxation (dropping a condition keeps a relaxation valid).
+stability is not part of these rows; :mod:`.instability` adds it for a few plants.
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ from . import shapebox as sb
 from .windows import outline
 
 DB = 20.0 / np.log(10.0)  # natural log to dB
-SPREAD_PLANTS = 24  # template plants per frequency whose ordered pairs bound the tracking spread
+BASE_PLANTS = 96  # template plants per design frequency, at most (the cuts add the ones a candidate fails on)
+SPREAD_PLANTS = 24  # of them, those whose ordered pairs bound the tracking spread
 CUT_FREQUENCIES = 2  # worst frequencies (local maxima of the excess) cut per spec and candidate
 CUT_PLANTS = 8  # plants per magnitude cut: the worst at that frequency
 CUT_PAIRS = 3  # plants of largest and of smallest |T| whose ordered pairs make a spread cut
@@ -116,6 +117,7 @@ class Rows:
         self.cuts.setdefault(float(w), []).append(part)
         self._stale = True
 
+
 def check_points(problem: Problem, w: np.ndarray) -> np.ndarray:
     """The check-grid frequency nearest to each of ``w`` (rad/s, log distance), unique and sorted."""
     wc = np.asarray(problem.grid.check, dtype=float)
@@ -125,6 +127,7 @@ def check_points(problem: Problem, w: np.ndarray) -> np.ndarray:
 
 
 def _magnitude_rows(kind, P, Pd, H, gamma):
+    """(A, kappa, C) of |f_i| <= gamma for the plants P (n,) at one frequency (the module's first inequality)."""
     alpha, beta = qb.lft_coefficients(kind, P, H, Pd)
     q = P * H
     return (np.abs(alpha) ** 2 - gamma**2) * np.abs(q) ** 2, q * (alpha * np.conj(beta) - gamma**2), \
@@ -132,12 +135,18 @@ def _magnitude_rows(kind, P, Pd, H, gamma):
 
 
 def _spread_rows(P, H, delta):
+    """(A, kappa, C) of |T_i| <= delta |T_k| for every ordered pair of the plants P (n,) at one frequency."""
     alpha, _ = qb.lft_coefficients("tracking", P, H)
     q = P * H
     a = np.abs(alpha * q) ** 2
     i, k = np.nonzero(~np.eye(P.size, dtype=bool))
     d2 = delta**2
     return a[i] * np.abs(q[k]) ** 2 - d2 * a[k] * np.abs(q[i]) ** 2, a[i] * q[k] - d2 * a[k] * q[i], a[i] - d2 * a[k]
+
+
+def _spaced(rows: np.ndarray, n: int) -> np.ndarray:
+    """At most ``n`` of ``rows``, evenly spaced over them."""
+    return rows if rows.size <= n else np.unique(rows[np.linspace(0, rows.size - 1, n).round().astype(int)])
 
 
 def build_rows(problem: Problem, family: PlantFamily, w: np.ndarray) -> Rows:
@@ -158,15 +167,14 @@ def build_rows(problem: Problem, family: PlantFamily, w: np.ndarray) -> Rows:
         parts = []
         if good.size:
             nominal = int(np.argmin(np.abs(good - family.nominal)))
-            keep = good[outline(P_all[good, j], nominal)]
+            keep = _spaced(good[outline(P_all[good, j], nominal)], BASE_PLANTS)
             for k, spec in enumerate(problem.specs):
                 if not sp.applies(spec, np.array([wj]))[0]:
                     continue
                 if spec.kind == "tracking":
                     up, low = sp.tracking_bounds(spec, np.array([wj]), problem.constants)
                     delta = float(up[0] / low[0]) * 10 ** (2 * TOLERANCE / 20)  # each side to the tolerance (dB)
-                    pick = keep if keep.size <= SPREAD_PLANTS else keep[np.linspace(0, keep.size - 1, SPREAD_PLANTS)
-                                                                         .round().astype(int)]
+                    pick = _spaced(keep, SPREAD_PLANTS)
                     rows = _spread_rows(P_all[pick, j], H_all[j], delta)
                     used.update(pick.tolist())
                 else:
