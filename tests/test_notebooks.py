@@ -129,7 +129,7 @@ def test_02_tradeoffs(executed):
     assert ref["gain_hf_db"] == pytest.approx(by_hand, abs=1e-9)
     assert ref["certified"] and 1.8 < ref["bound"] < 1.9
     path, label = s["front_path"], s["front_label"]
-    front = [r for r in s["front"] if r["status"] == "certified"]
+    front = [r for r in s["front"] if r["status"] == "verified"]  # the stored front, checked again (sampled)
     assert len(front) >= 2
     for r in front:
         assert r[f"worst:{label}"] <= r[path] * (1 + 1e-9)
@@ -159,7 +159,7 @@ def test_03_time_domain(executed):
 
 def test_04_new_problem(executed):
     s = executed("04_new_problem")
-    assert s["status"] == "certified" and s["certified"]
+    assert s["status"] == "proved" and s["certified"]  # the solve's interval proof closes on this small problem
     num, den = s["controller"]["num"], s["controller"]["den"]
     w = np.geomspace(1e-2, 2e4, 4000)
     G = np.polyval(num, 1j * w) / np.polyval(den, 1j * w)

@@ -94,7 +94,7 @@ def stored_designs(folder: str | Path) -> list[Stored]:
     out = []
     for f in sorted(Path(folder).glob("*.json")):
         data = json.loads(f.read_text(encoding="utf-8"))
-        if data.get("status") != "certified":
+        if "controller" not in data:  # a variant the solve returned no design for
             continue
         if "fields" in data:
             label = ", ".join(f"{k} = {v}" for k, v in data["fields"].items()) or "the file"

@@ -38,14 +38,14 @@ def cost(problem: Problem, design, family: fam.PlantFamily, w: np.ndarray, store
         "cost_db"}], "continuous_max_real_part", "notes"}``: margins in dB on the check grid (positive inside), the
         cost the continuous margin less the sampled one; a note for a tracking spec that fails only near Nyquist.
     """
-    from .sampled import _to_reported
+    from .sampled import reported
 
     cont = continuous(problem)
     cfam = dataclasses.replace(family, problem=cont)
-    row_max, _ = bx.scan(cont, cfam, bx.Responses.of(design, cont), w, store=store)
+    row_max = bx.scan(cont, cfam, bx.Responses.of(design, cont), w, store=store).row_max
     rows, notes = [], []
     for k, spec in enumerate(problem.specs):
-        c, d = (float(_to_reported(spec, float(np.max(m[k])))[2]) for m in (row_max, sampled_max))
+        c, d = (float(reported(spec, float(np.max(m[k])))[2]) for m in (row_max, sampled_max))
         rows.append({"name": spec.label, "continuous_margin_db": c, "sampled_margin_db": d, "cost_db": c - d})
         at = float(w[sampled_arg[k][int(np.argmax(sampled_max[k]))]])
         if spec.kind == "tracking" and d < 0 <= c and at >= NEAR_NYQUIST * problem.sampling.nyquist:
