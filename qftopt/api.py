@@ -21,7 +21,7 @@ from .lti import design as dz
 from .lti.design import Design
 from .problem import loader as pb
 from .problem.model import Problem
-from .verify.verdict import PROVE_TIME
+from .verify.verdict import BOUND_TIME, PROVE_TIME
 
 if TYPE_CHECKING:
     from .synth import Solution
@@ -75,7 +75,7 @@ def _design(problem: Problem, design: Design | str | Path) -> Design:
 
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initial: Design | None = None,
-          progress=None, prove_time: float | None = PROVE_TIME) -> Solution:
+          progress=None, prove_time: float | None = PROVE_TIME, bound_time: float | None = BOUND_TIME) -> Solution:
     """Synthesise, verify and prove a controller and prefilter (``qftopt solve``).
 
     Parameters
@@ -89,13 +89,17 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initi
     progress : ``callable(str)`` for progress lines, or None.
     prove_time : seconds for the interval proof of the design (shared by every proof of the solve; a violation
         it finds joins the exchange loop); None or 0: no proof.
+    bound_time : seconds for the lower bound on the objective (``hf_gain``: k_hf; ``gain_at``: |G(jw)|) over
+        every certified design of the returned design's structure, and so the gap; an unfinished bound is the
+        best node bound. None or 0: no bound.
 
     Returns
     -------
     Solution
         ``status`` ("proved", "verified" or "not converged"; :meth:`Solution.describe` adds the reason, e.g.
         "locally infeasible from 4 starts"), ``design`` (None unless proved or verified), ``report`` (its
-        certificate and proof), ``binding`` (the specs that bind a failure), ``timings``.
+        certificate and proof), ``binding`` (the specs that bind a failure), ``timings``, ``lower_bound``
+        (:class:`qftopt.synth.lowerbound.LowerBound`, or None) and :meth:`Solution.gap_line`.
     """
     from .errors import ProblemError
     from .synth import solve as _solve
@@ -106,8 +110,10 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initi
         raise ProblemError("jobs", "must be at least 1")
     if prove_time is not None and not prove_time >= 0:
         raise ProblemError("prove_time", "must be a non-negative number of seconds")
+    if bound_time is not None and not bound_time >= 0:
+        raise ProblemError("bound_time", "must be a non-negative number of seconds")
     return _solve(problem, starts=int(starts), seed=int(seed), jobs=int(jobs), progress=progress, initial=initial,
-                  prove_time=prove_time)
+                  prove_time=prove_time, bound_time=bound_time)
 
 
 def certify(problem: Problem, design: Design | str | Path = "reference", prove_time: float | None = None,

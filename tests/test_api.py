@@ -184,7 +184,7 @@ def test_load_solve_certify_convert():
     """The issue's check: load, solve (warm-started from the stored design), certify, convert to python-control."""
     problem = qftopt.load_problem(EX2).replace("specs[1].bound", 1.9)
     stored = qftopt.load_design(EX2_DESIGN)
-    sol = qftopt.solve(problem, starts=1, jobs=1, initial=stored, prove_time=None)
+    sol = qftopt.solve(problem, starts=1, jobs=1, initial=stored, prove_time=None, bound_time=None)
     assert sol.status == "verified" and sol.ok and sol.report.proof is None  # no proof asked for
     report = qftopt.certify(problem, sol.design, prove_time=None)
     assert report.status == "verified" and report.stable

@@ -98,7 +98,8 @@ def _cold_solve(write_problem, tmp_path, name: str, *flags: str, status: str = "
 
 def test_toolbox_ex2_cold_start_is_verified_at_default_flags(write_problem, tmp_path):
     # the sampled check only: the proof of this problem's tracking spec takes longer than a unit test
-    t_max, s_max = ex2_peaks(_cold_solve(write_problem, tmp_path, "qft_toolbox_ex2", "--no-prove", status="verified"))
+    t_max, s_max = ex2_peaks(_cold_solve(write_problem, tmp_path, "qft_toolbox_ex2", "--no-prove", "--no-bound",
+                                          status="verified"))
     assert t_max <= 1.2 * (1 + 1e-6) and s_max <= 2.0 * (1 + 1e-6)
 
 
@@ -152,9 +153,17 @@ def test_open_loop_unstable_family_with_a_static_gain(write_problem, tmp_path):
     out = tmp_path / "unstable.json"
     code, stdout, stderr = run_cli(["solve", str(write_problem(UNSTABLE)), "-o", str(out), "--quiet"])
     assert code == 0, stdout + stderr
-    C = json.loads(out.read_text())["controller"]["gain"]
+    d = json.loads(out.read_text())
+    C = d["controller"]["gain"]
     c_min = 25 * 2.1 / 1.1
     assert c_min <= C <= c_min * 1.01  # at the bound, with the NLP's 0.02 dB margin
+    # the lower bound on k_hf = C over the structure: closed, at most C, and at least the hand-derived c_min (less
+    # the certificate's tolerance, which the relaxation grants)
+    lb = d["lower_bound"]
+    assert lb["status"] == "closed" and lb["quantity"] == "k_hf"
+    assert 20 * np.log10(c_min) - 0.05 <= lb["value_db"] <= 20 * np.log10(C)
+    assert lb["gap_db"] == pytest.approx(20 * np.log10(C) - lb["value_db"], abs=1e-9)
+    assert f"lower bound {lb['value_db']:.3f} dB (gap {lb['gap_db']:.3f} dB)" in stdout
     for k in np.linspace(1, 10, 7):
         for a in np.linspace(0.1, 1, 7):
             assert np.roots([1, k * C, k * C * a - 2.5]).real.max() < 0

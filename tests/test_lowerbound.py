@@ -124,3 +124,29 @@ def test_objectives_without_a_bound_say_so():
     lb = lower_bound(problem, seconds=1)
     assert lb.status == "unsupported" and lb.value == -np.inf
     assert "no lower bound" in lb.describe()
+
+
+def test_solve_reports_the_bound_and_the_gap(tmp_path):
+    """qftopt.solve with a bound budget: the bound never exceeds the brute-force scan's optimum nor the design's own
+    k_hf (the design is certified), the gap is their difference, and the line and DESIGN.json say both."""
+    import qftopt
+    from qftopt.studies.designfile import solution_dict
+
+    path = tmp_path / "pi_lag.toml"
+    path.write_text(PI_LAG)
+    problem = pb.load(path)
+    best = np.log(brute_pi(np.geomspace(0.01, 100, 81)).min())
+    sol = qftopt.solve(problem, starts=1, jobs=1, prove_time=None, bound_time=30)
+    assert sol.ok
+    lb = sol.lower_bound
+    k_hf = np.log(sol.design.controller.gain)
+    assert lb is not None and lb.status in ("closed", "unfinished")
+    assert lb.value <= best + 1e-9 and lb.value <= k_hf
+    line = sol.gap_line()
+    assert f"objective k_hf = {DB * k_hf:.3f} dB, lower bound {DB * lb.value:.3f} dB" in line
+    assert f"(gap {DB * (k_hf - lb.value):.3f} dB)" in line
+    assert ("best node bound" in line) == (lb.status == "unfinished")
+    got = solution_dict(problem, sol)["lower_bound"]
+    assert got["value_db"] == pytest.approx(DB * lb.value) and got["gap_db"] == pytest.approx(DB * (k_hf - lb.value))
+    assert got["best_node_bound"] == (lb.status == "unfinished")
+    assert qftopt.solve(problem, starts=1, jobs=1, prove_time=None, bound_time=None).lower_bound is None

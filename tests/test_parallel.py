@@ -20,7 +20,8 @@ import json, multiprocessing as mp, sys
 if __name__ == "__main__":
     mp.set_start_method("spawn")
     import qftopt
-    sol = qftopt.solve(qftopt.load_problem(sys.argv[1]), starts=2, jobs=2, progress=lambda msg: None, prove_time=None)
+    sol = qftopt.solve(qftopt.load_problem(sys.argv[1]), starts=2, jobs=2, progress=lambda msg: None, prove_time=None,
+                       bound_time=None)
     print(json.dumps({"method": mp.get_start_method(), "status": sol.status, "objective": sol.best.objective,
                       "starts": [r.status for r in sol.starts], "num": sol.design.controller.num.tolist()}))
 """
@@ -34,7 +35,7 @@ def test_solve_with_two_spawned_workers_matches_the_serial_solve(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     spawned = json.loads(done.stdout.strip().splitlines()[-1])
     # no proof: its wall-clock budget would make the two runs differ on a loaded machine
-    serial = qftopt.solve(qftopt.load_problem(PROBLEM), starts=2, jobs=1, prove_time=None)
+    serial = qftopt.solve(qftopt.load_problem(PROBLEM), starts=2, jobs=1, prove_time=None, bound_time=None)
     assert spawned["method"] == "spawn"
     assert spawned["status"] == serial.status == "verified"
     assert spawned["starts"] == [r.status for r in serial.starts]

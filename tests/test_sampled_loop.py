@@ -177,7 +177,7 @@ def test_a_sampled_step_problem_solves_and_its_discrete_steps_meet_the_numbers()
            "specs": [{"kind": "stability", "bound": 1.3}, {"kind": "step", "overshoot": 10.0, "settling_time": 2.0}],
            "controller": {"integrators": 1, "real_zeros": 1, "sample_time": T}, "prefilter": {"real_poles": 1}}
     prob = pb.from_dict(doc)
-    sol = api.solve(prob, starts=1, jobs=1, prove_time=None)  # the interval proof has no sampled loop
+    sol = api.solve(prob, starts=1, jobs=1, prove_time=None, bound_time=None)  # the interval proof has no sampled loop
     assert sol.status == "verified" and sol.report.sampled_loop is not None and sol.report.time_domain[0]["ok"]
     gd = discretize(sol.design.controller, T).to_control()
     fd = discretize(sol.design.prefilter, T).to_control()

@@ -68,7 +68,7 @@ def test_a_counterexample_of_the_proof_joins_the_working_set(monkeypatch):
     monkeypatch.setattr(solve_module, "certify", functools.partial(sampled.certify, box=False))
     k_min, k_grid = least_gain(0.5), least_gain(A(0.5))
     assert k_grid < k_min and sensitivity_peak(k_grid, [0.5]) > 0.2  # the grid alone is fooled
-    sol = qftopt.solve(pb.from_dict(WEAKEST), starts=1, jobs=1, prove_time=30)
+    sol = qftopt.solve(pb.from_dict(WEAKEST), starts=1, jobs=1, prove_time=30, bound_time=None)
     assert sol.status == "proved" and sol.refuted == 1
     k = gain(sol.design)
     assert sensitivity_peak(k, A(np.linspace(0, 1, 2001))) <= 0.2 * (1 + 1e-9)  # q = 0.3 is one of them
@@ -77,7 +77,7 @@ def test_a_counterexample_of_the_proof_joins_the_working_set(monkeypatch):
 
 
 def test_the_sampled_check_finds_that_plant_itself_and_no_proof_means_verified():
-    sol = qftopt.solve(pb.from_dict(WEAKEST), starts=1, jobs=1, prove_time=None)
+    sol = qftopt.solve(pb.from_dict(WEAKEST), starts=1, jobs=1, prove_time=None, bound_time=None)
     assert sol.status == "verified" and sol.ok and sol.report.proof is None and sol.refuted == 0
     assert sensitivity_peak(gain(sol.design), A(np.linspace(0, 1, 2001))) <= 0.2 * (1 + 1e-9)
 
@@ -112,7 +112,7 @@ integrators = 1
 real_poles = 1
 """
     # |S| <= 1.01 everywhere is impossible for a loop of relative degree >= 2 (Bode's sensitivity integral)
-    sol = qftopt.solve(qftopt.load_problem(write_problem(text)), starts=1, jobs=1, prove_time=None)
+    sol = qftopt.solve(qftopt.load_problem(write_problem(text)), starts=1, jobs=1, prove_time=None, bound_time=None)
     assert sol.status == "not converged" and not sol.ok and sol.design is None
     assert "infeasible" not in sol.status
     assert sol.describe().startswith("not converged")

@@ -159,6 +159,9 @@ def test_pump_solve_is_verified_by_the_paper_equations_and_beats_eq_27_at_100_ra
     paper_g100 = abs(200 * (100j / 8 + 1) / (100j * (100j / 20 + 1) ** 2))
     assert 20 * np.log10(g100 / paper_g100) <= -10
     assert design["gain_at_high_frequency_db"] == pytest.approx(20 * np.log10(g100), abs=1e-9)
+    # the objective is |G(j100)|: its lower bound (default budget, closed or the best node bound) is below the design's
+    assert design["lower_bound"]["quantity"] == "|G(jw)|"
+    assert design["lower_bound"]["value_db"] < 20 * np.log10(g100)
     for key in ("zeros", "poles", "gain", "num", "den"):
         assert key in design["controller"] and key in design["prefilter"]
     assert design["status"] == design["certificate"]["status"] == "verified" and design["certificate"]["ok"]
@@ -189,7 +192,7 @@ def test_classical_problem_is_solved_deterministically(tmp_path):
     for i in range(2):
         out = tmp_path / f"d{i}.json"
         code, stdout, stderr = run_cli(["solve", str(EX2), "-o", str(out), "--starts", "2", "--seed", "7",
-                                        "--jobs", "1", "--quiet", "--no-prove"])
+                                        "--jobs", "1", "--quiet", "--no-prove", "--no-bound"])
         assert code == 4, stdout + stderr
         outs.append(json.loads(out.read_text()))
     assert outs[0]["controller"]["num"] == outs[1]["controller"]["num"]
@@ -216,6 +219,8 @@ def test_solve_bad_input_is_one_line_exit_2(tmp_path):
     assert code == 2 and stderr.count("\n") == 1 and "missing.toml" in stderr
     code, _, stderr = run_cli(["solve", str(EX2), "--starts", "0"])
     assert code == 2 and "--starts" in stderr
+    code, _, stderr = run_cli(["solve", str(EX2), "--bound-time", "0"])
+    assert code == 2 and stderr.count("\n") == 1 and "--bound-time" in stderr
 
 
 def test_nearest_reference_lists_the_changes(write_problem, tmp_path):

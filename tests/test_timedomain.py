@@ -128,7 +128,7 @@ def test_the_envelope_check_finds_the_analytic_overshoot(gain):
 
 def test_a_solved_design_stays_inside_the_envelope():
     prob = _problem()
-    sol = api.solve(prob, starts=1, jobs=1, prove_time=None)
+    sol = api.solve(prob, starts=1, jobs=1, prove_time=None, bound_time=None)
     assert sol.status == "verified"  # a step envelope is checked on samples of time: never "proved"
     (check,) = sol.report.time_domain
     assert check["ok"] and check["plants_within"] == check["n_plants"]

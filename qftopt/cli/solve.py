@@ -1,13 +1,16 @@
-"""``qftopt solve PROBLEM [-o DESIGN.json] [--json] [--starts N] [--seed S] [--prove-time S | --no-prove]``.
+"""``qftopt solve PROBLEM [-o DESIGN.json] [--json] [--starts N] [--seed S] [--prove-time S | --no-prove]
+[--bound-time S | --no-bound]``.
 
 Synthesise, verify (dense grid and box search) and prove (interval branch and bound, within the budget; its
-counterexamples join the exchange loop). Exit codes: 0 proved, 4 verified (the design is written; the proof did
+counterexamples join the exchange loop), then bound the objective from below over the design's structure
+(within --bound-time) and print the gap. Exit codes: 0 proved, 4 verified (the design is written; the proof did
 not close or was skipped), 1 not converged (no design), 2 bad input.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from pathlib import Path
 
@@ -15,6 +18,7 @@ from ..errors import ProblemError
 from ..problem import loader as pb
 from ..studies.designfile import solution_dict
 from ..studies.reports import dumps, format_report
+from ..verify.verdict import BOUND_TIME
 from .options import EXIT, add_prove_flags, prove_time
 
 
@@ -31,6 +35,10 @@ def add_parser(sub):
     p.add_argument("--objective", choices=pb.OBJECTIVES, help="override [objective] minimize")
     p.add_argument("--frequency", type=float, help="with --objective gain_at: the frequency, rad/s")
     add_prove_flags(p, "the design (shared by every proof of the solve); exit 0 proved, 4 verified, 1 not converged")
+    p.add_argument("--bound-time", type=float, default=BOUND_TIME, metavar="S",
+                   help="seconds for the lower bound on the objective over the design's structure, and the gap "
+                        f"(default {BOUND_TIME:g}; unfinished: the best node bound)")
+    p.add_argument("--no-bound", action="store_true", help="skip the lower bound")
     return p
 
 
@@ -59,11 +67,14 @@ def run(args) -> int:
     if args.jobs < 1:
         raise ProblemError("--jobs", "must be at least 1")
     budget = prove_time(args)
+    if not (math.isfinite(args.bound_time) and args.bound_time > 0):
+        raise ProblemError("--bound-time", f"must be a positive number of seconds, got {args.bound_time:g} "
+                                           "(--no-bound skips the bound)")
     from ..synth import solve
 
     problem = _override_objective(pb.load(args.problem), args)
     sol = solve(problem, starts=args.starts, seed=args.seed, jobs=args.jobs, progress=_progress(args.quiet),
-                prove_time=budget)
+                prove_time=budget, bound_time=None if args.no_bound else args.bound_time)
     data = solution_dict(problem, sol, args.starts, args.seed)
     if sol.ok:
         Path(args.output).write_text(dumps(data) + "\n", encoding="utf-8")
@@ -78,6 +89,8 @@ def run(args) -> int:
         print(f"  objective {problem.objective.minimize} = {data['objective']['value']:.6g}; "
               f"k_hf = {data['k_hf_db']:.2f} dB (relative degree {data['relative_degree']}); "
               f"|G(j{problem.high_frequency:g})| = {data['gain_at_high_frequency_db']:.2f} dB")
+        if sol.gap_line():
+            print(f"  {sol.gap_line()}")
         if sol.resolved:
             print(f"  resolved: {', '.join(sol.resolved['removed'])} at the search-box edge removed and re-solved "
                   f"(objective before {sol.resolved['objective_before']:.6g}, relative degree before "

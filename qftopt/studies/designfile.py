@@ -35,6 +35,8 @@ def solution_dict(problem: Problem, sol: Solution, starts: int | None = None, se
                     "high_frequency": problem.high_frequency,
                     "gain_at_high_frequency_db": m["gain_db"][f"{problem.high_frequency:g}"],
                     "metrics": m, "degenerate": sol.degenerate, "resolved": sol.resolved, "changes": sol.changes})
+        if sol.lower_bound is not None:
+            out["lower_bound"] = sol.lower_bound.to_dict(sol.best.objective)
     out["certificate"] = sol.report.to_dict() if sol.report is not None else None
     out["binding"] = sol.binding
     out["solver"] = {"starts_requested": starts, "seed": seed, "timings": sol.timings, "starts": runs,

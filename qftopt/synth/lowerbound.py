@@ -33,13 +33,14 @@ import numpy as np
 
 from ..problem.model import Problem, Structure
 from ..qft import family as fam
+from ..verify.verdict import BOUND_TIME
 from . import bnb
 from . import relaxation as rx
 from . import shapebox as sb
 from .instability import Instability
 from .structure import Layout
 
-BUDGET = 20.0  # seconds of a lower bound by default
+BUDGET = BOUND_TIME  # seconds of a lower bound by default (solve's default too)
 TOLERANCE = bnb.TOLERANCE
 BATCH = 16  # boxes split per pass (their children are evaluated together), at most
 WORK = 400_000  # (boxes x rows) per pass: fewer boxes per pass on a large relaxation, so passes stay short
@@ -83,13 +84,47 @@ class LowerBound:
         """The gap (dB) between an objective value (natural log) and this bound."""
         return float(rx.DB * (objective - self.value))
 
+    @property
+    def quantity(self) -> str:
+        """What is bounded: "k_hf" (hf_gain) or "|G(jw)|" (gain_at)."""
+        return "k_hf" if self.objective == "hf_gain" else "|G(jw)|"
+
+    def gap_line(self, objective: float) -> str:
+        """``objective X dB, lower bound Y dB (gap Z dB)`` for a design's objective (natural log); an unfinished
+        bound is labelled as the best node bound."""
+        if self.status == "unsupported":
+            return f"objective {objective:.6g}, {self.describe()}"
+        label = "" if self.status == "closed" else " (unfinished: the best node bound)"
+        return (f"objective {self.quantity} = {rx.DB * objective:.3f} dB, lower bound {self.value_db:.3f} dB{label} "
+                f"(gap {self.gap_db(objective):.3f} dB)")
+
+    def to_dict(self, objective: float | None = None) -> dict:
+        """The bound for DESIGN.json: natural log ``value`` and ``value_db``, ``status``, the gap (dB) to
+        ``objective`` (natural log) when given, and the search's account. An infinite value is written as None
+        (JSON has no infinity): -inf no finite bound, +inf (a closed bound) no design of the structure."""
+        out = {"objective": self.objective, "status": self.status}
+        if self.status == "unsupported":
+            return out
+        out.update({"quantity": self.quantity, "value": _finite(self.value), "value_db": _finite(self.value_db),
+                    "best_node_bound": self.status == "unfinished", "relaxation_db": _finite(rx.DB * self.relaxation),
+                    "boxes": self.boxes, "open": self.open, "seconds": self.seconds, "frequencies": self.frequencies.size,
+                    "plants": self.plants, "rows": self.rows, "stability_plants": self.stability_plants,
+                    "unstable_boxes": self.unstable_boxes})
+        if objective is not None:
+            out["gap_db"] = _finite(self.gap_db(objective))
+        return out
+
     def describe(self) -> str:
         if self.status == "unsupported":
             return f"no lower bound for minimize = {self.objective}"
-        what = "k_hf" if self.objective == "hf_gain" else "|G(jw)|"
-        label = "" if self.status == "closed" else " (unfinished: the lowest open box bound)"
+        what = self.quantity
+        label = "" if self.status == "closed" else " (unfinished: the best node bound)"
         return (f"lower bound on {what}: {self.value_db:.2f} dB{label}; {self.boxes} boxes, {self.rows} (plant, "
                 f"frequency) rows at {self.frequencies.size} frequencies, {self.seconds:.1f} s")
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
 
 
 def stability_rows(family: fam.PlantFamily, w: np.ndarray) -> np.ndarray:
@@ -117,7 +152,8 @@ def dense_rows(family: fam.PlantFamily, used: np.ndarray, stab: np.ndarray) -> n
 
 
 def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | None = None,
-                frequencies: np.ndarray | None = None, progress=None, max_boxes: int | None = None) -> LowerBound:
+                frequencies: np.ndarray | None = None, progress=None, max_boxes: int | None = None,
+                family: fam.PlantFamily | None = None) -> LowerBound:
     """A lower bound on the objective of every certified design of the problem's controller structure.
 
     Parameters
@@ -129,6 +165,7 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
         the design grid.
     progress : callable(str) for progress lines.
     max_boxes : stop after about this many boxes too (a budget that does not depend on the machine's load).
+    family : the check family (:func:`qftopt.qft.family.build` at the check parameter points), when already built.
 
     Returns
     -------
@@ -141,7 +178,8 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
         return LowerBound(obj, -np.inf, "unsupported", structure=st)
     w_ref = np.inf if obj == "hf_gain" else float(problem.objective.frequency)
     w = rx.check_points(problem, np.asarray(problem.grid.design if frequencies is None else frequencies, float))
-    family = fam.build(problem, problem.grid.check_parameter_points)
+    if family is None:
+        family = fam.build(problem, problem.grid.check_parameter_points)
     rows = rx.build_rows(problem, family, w)
     block = Layout.of(st, problem.prefilter).controller
     stab = stability_rows(family, w)

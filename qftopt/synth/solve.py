@@ -7,7 +7,8 @@ exchange loop (:mod:`.exchange`), and the NLP vector maps back to a
 :class:`qftopt.lti.design.Design`, which :func:`qftopt.verify.sampled.certify` must pass. The interval
 proof (:mod:`qftopt.verify.rigorous`) then runs on it within a budget: a counterexample it finds joins the
 working set and the exchange loop goes on (an exact separation oracle), so the design returned is proved,
-or verified with the proof's unresolved fractions.
+or verified with the proof's unresolved fractions. Last, a lower bound on the objective over every certified
+design of the design's structure (:mod:`.lowerbound`) within its own budget gives the gap.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from ..verify import verdict
 from ..verify.sampled import Report, certify
 from . import degenerate, exchange, parallel
 from .frequencies import spec_edges
+from .lowerbound import LowerBound, lower_bound
 from .screen import Screen
 from .start import design_point, initial_points, reference_point
 from .structure import Layout
@@ -50,6 +52,7 @@ class Solution:
     responses: object = None  # qftopt.qft.dense.Responses of ``family`` on the check grid (kept for the metrics)
     reason: str = ""  # why not converged, e.g. "locally infeasible from 4 starts"
     refuted: int = 0  # designs that passed the sampled check and that the interval proof refuted
+    lower_bound: LowerBound | None = None  # on the objective of the design's structure (None: not computed)
 
     @property
     def ok(self) -> bool:
@@ -59,6 +62,12 @@ class Solution:
     def describe(self) -> str:
         """The status with its reason, e.g. ``not converged (locally infeasible from 4 starts)``."""
         return f"{self.status} ({self.reason})" if self.reason else self.status
+
+    def gap_line(self) -> str | None:
+        """``objective X dB, lower bound Y dB (gap Z dB)``, or None without a design or a bound."""
+        if self.design is None or self.lower_bound is None:
+            return None
+        return self.lower_bound.gap_line(self.best.objective)
 
 
 RESOLVE_TOLERANCE = 0.01  # natural-log units of the objective (0.09 dB of a gain)
@@ -77,7 +86,8 @@ def _run_start(s: dict, i: int) -> exchange.StartResult:
 
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progress=None,
-          initial: Design | None = None, prove_time: float | None = verdict.PROVE_TIME) -> Solution:
+          initial: Design | None = None, prove_time: float | None = verdict.PROVE_TIME,
+          bound_time: float | None = None) -> Solution:
     """Synthesise a controller and prefilter for ``problem``, verify it and prove it.
 
     Parameters
@@ -92,6 +102,10 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     prove_time : seconds for the interval proof of the design that passes the sampled check (None or 0: no
         proof, the result is at best "verified"). A violation the proof finds joins the exchange loop's working
         set, and the loop goes on; the budget is shared by every proof of the solve.
+    bound_time : seconds for the lower bound on the objective of the returned design's structure
+        (:func:`.lowerbound.lower_bound`, with the design as its incumbent); past it the best node bound is
+        kept, labelled "unfinished". None or 0 (the default here, so that the studies' many solves take no
+        bound): no bound. :func:`qftopt.api.solve` and ``qftopt solve`` ask for ``verdict.BOUND_TIME``.
     """
     t0 = time.perf_counter()
     layout = Layout.of(problem.controller, problem.prefilter)
@@ -152,6 +166,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         refuted += sol.refuted
         if stands:
             sol.refuted = refuted
+            _bound(work[0], sol, bound_time, progress)
             timings["total"] = time.perf_counter() - t0
             return sol
         binding, report = sol.binding, sol.report
@@ -212,6 +227,19 @@ def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budg
         if sol.changes and x_ref is not None:
             sol.changes = layout.changes(r.x[: layout.size], x_ref)
     return False
+
+
+def _bound(problem: Problem, sol: Solution, seconds: float | None, progress) -> None:
+    """``sol.lower_bound`` within ``seconds``: the bound of ``problem``'s structure (the design's, after a
+    degenerate corner is removed), with the design's objective as the incumbent."""
+    if not seconds:
+        return
+    t1 = time.perf_counter()
+    sol.lower_bound = lower_bound(problem, seconds=seconds, incumbent=sol.best.objective, progress=progress,
+                                  family=sol.family)
+    sol.timings["bound"] = time.perf_counter() - t1
+    if progress:
+        progress(sol.gap_line())
 
 
 def _report_binding(report: Report) -> list[dict]:

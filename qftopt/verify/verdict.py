@@ -27,6 +27,9 @@ if TYPE_CHECKING:  # the statuses are read by the CLI's report rendering, which 
 
 PROVED, VERIFIED, VIOLATED, NOT_CONVERGED = "proved", "verified", "violated", "not converged"
 PROVE_TIME = 120.0  # s: the default budget of the proof, in ``check`` and inside ``solve``
+# s: the default budget of the lower bound that ``solve`` computes after the proof (qftopt.synth.lowerbound), a
+# sixth of PROVE_TIME: kept here beside it so that the CLI's parser reads it without importing the optimiser
+BOUND_TIME = 20.0
 
 
 def prove(problem: Problem, design: Design, report: Report, time_limit: float,
