@@ -7,8 +7,11 @@ exchange loop (:mod:`.exchange`), and the NLP vector maps back to a
 :class:`qftopt.lti.design.Design`, which :func:`qftopt.verify.sampled.certify` must pass. The interval
 proof (:mod:`qftopt.verify.rigorous`) then runs on it within a budget: a counterexample it finds joins the
 working set and the exchange loop goes on (an exact separation oracle), so the design returned is proved,
-or verified with the proof's unresolved fractions. Last, a lower bound on the objective over every certified
-design of the design's structure (:mod:`.lowerbound`) within its own budget gives the gap.
+or verified with the proof's unresolved fractions. The candidates (every start's screened result, and a warm
+start's own design) are examined best first, and the design that stands replaces the incumbent only if it is
+better (:mod:`.incumbent`): a warm start from a certified design never ends worse than it. Last, a lower
+bound on the objective over every certified design of the design's structure (:mod:`.lowerbound`) within
+its own budget gives the gap.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from ..qft import family as fam
 from ..verify import verdict
 from ..verify.sampled import Report, certify
 from . import degenerate, exchange, parallel
+from . import incumbent as inc
 from .frequencies import spec_edges
 from .lowerbound import LowerBound, lower_bound
 from .screen import Screen
@@ -135,14 +139,18 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     t_search = time.perf_counter() - t0 - t_setup
     timings = {"setup": t_setup, "search": t_search, "certify": 0.0, "prove": 0.0}
     # with hf_gain, a corner at the box's top edge lowers k_hf without a better loop: such candidates
-    # (resolved below) come after the others
-    edge_first = problem.objective.minimize == "hf_gain"
-    candidates = sorted((r for r in results if r.status == "screened"),
-                        key=lambda r: (edge_first and degenerate.has_top_edge(layout, r.x), r.objective, r.start))
+    # (resolved below) come after the others (:func:`.incumbent.rank`); a warm start's own design is one more
+    candidates = [r for r in results if r.status == "screened"]
+    if x_init is not None:
+        candidates.append(inc.initial_candidate(problem, layout, x_init, results[0], x_ref))
+    candidates.sort(key=lambda r: (*inc.rank(problem, layout, r.x, r.objective), r.start))
     report, binding, refuted = None, [], 0
     store = screen.check_grid(np.asarray(problem.grid.check, dtype=float), family.size)  # no plant evaluated twice
     budget = {"left": float(prove_time or 0.0), "total": float(prove_time or 0.0)}
+    best, best_rank, best_problem = None, None, problem  # the incumbent: the best design that stands so far
     for r in candidates:
+        if not inc.better(inc.rank(problem, layout, r.x, r.objective), best_rank):
+            continue  # cannot beat the incumbent (a refutation raised its objective above the next candidates')
         design = _design(problem, layout, r)
         t1 = time.perf_counter()
         report = certify(problem, design, family=family, store=store)
@@ -150,7 +158,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         if not report.ok:
             binding = _report_binding(report)
             if progress:
-                progress(f"start {r.start}: the screen passed but the sampled certificate failed; trying the next")
+                progress(f"{_name(r)}: the screen passed but the sampled certificate failed; trying the next")
             continue
         spread_note(problem, design, store, report)
         sol = Solution(verdict.VERIFIED, design, report, results, timings,
@@ -161,15 +169,22 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         if problem.objective.minimize != "nearest_reference":
             t1 = time.perf_counter()
             work = _resolve_degenerate(problem, layout, screen, sol, progress)
-            timings["degenerate"] = time.perf_counter() - t1
+            timings["degenerate"] = timings.get("degenerate", 0.0) + time.perf_counter() - t1
         stands = _prove(*work, screen, sol, budget, x_ref, progress)
         refuted += sol.refuted
-        if stands:
-            sol.refuted = refuted
-            _bound(work[0], sol, bound_time, progress)
-            timings["total"] = time.perf_counter() - t0
-            return sol
-        binding, report = sol.binding, sol.report
+        if not stands:
+            binding, report = sol.binding, sol.report
+            continue
+        got = inc.stood_rank(problem, layout, sol.best, sol.resolved)
+        if inc.better(got, best_rank):
+            if progress and best is not None:
+                progress(f"{_name(r)}: a better design stands; it replaces the incumbent")
+            best, best_rank, best_problem = sol, got, work[0]
+    if best is not None:
+        best.refuted = refuted
+        _bound(best_problem, best, bound_time, progress)
+        timings["total"] = time.perf_counter() - t0
+        return best
     timings["total"] = time.perf_counter() - t0
     failed = min(results, key=lambda r: (r.binding[0]["excess"] if r.binding else np.inf))
     infeasible = sum(r.status == "locally infeasible" for r in results)
@@ -301,7 +316,11 @@ def screen_frequencies(problem: Problem) -> np.ndarray:
     return np.union1d(w, spec_edges(problem, w[0], w[-1]))
 
 
+def _name(r: exchange.StartResult) -> str:
+    return "the initial design" if r.start < 0 else f"start {r.start}"
+
+
 def _design(problem: Problem, layout: Layout, r: exchange.StartResult) -> Design:
     x = r.x[: layout.size]
     g, f = layout.controller.to_tf(x), layout.prefilter.to_tf(x)
-    return Design(g, f, name=f"{problem.name} (qftopt, start {r.start})")
+    return Design(g, f, name=f"{problem.name} (qftopt, {_name(r)})")

@@ -1,0 +1,126 @@
+"""The incumbent only improves: on a ridge problem constructed here (a PI controller on a 4-parameter lag family,
+margins 1.2, disturbance rejection), a warm start from a certified design at the edge of the feasible set (found
+by a brute-force NumPy scan typed in this file) never ends worse than that design, and a cold solve at default
+flags comes within 0.5 dB of the scan's best."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import qftopt
+from qftopt.lti.design import Design
+from qftopt.lti.tf import TF
+from qftopt.problem import loader as pb
+from qftopt.verify.sampled import certify
+
+DB = 20 / np.log(10)
+
+RIDGE = """
+name = "lag4_pi"
+[parameters]
+K = { min = 1.0, max = 3.0 }
+tau = { min = 0.5, max = 2.0 }
+wa = { min = 10.0, max = 30.0 }
+wb = { min = 30.0, max = 100.0 }
+[[plants]]
+name = "P"
+tf = "K / ((tau*s + 1)*(s/wa + 1)*(s/wb + 1))"
+[grid]
+design = [0.01, 0.1, 0.3, 1, 2, 5, 10, 30, 100]
+check = { min = 0.01, max = 1000, points = 300 }
+parameter_points = 3
+[[specs]]
+kind = "stability"
+bound = 1.2
+[[specs]]
+kind = "sensitivity"
+bound = "2*s/(s + 1)"
+[controller]
+integrators = 1
+real_zeros = 1
+box = [0.1, 100]
+[prefilter]
+[objective]
+minimize = "hf_gain"
+"""
+
+
+def excess(k: np.ndarray, z: np.ndarray, points: int = 300) -> np.ndarray:
+    """For G = k (s/z + 1)/s, (n,) each: the worst ratio of |T| to 1.2 and of |S| to |2 s/(s + 1)| over the
+    3 x 3 x 3 x 3 grid of K/((tau s + 1)(s/wa + 1)(s/wb + 1)) and ``points`` frequencies from 0.01 to 1000 rad/s."""
+    w = np.geomspace(0.01, 1000, points)
+    s = 1j * w
+    K, tau, wa, wb = (a.ravel() for a in np.meshgrid(np.linspace(1, 3, 3), np.linspace(0.5, 2, 3),
+                                                     np.linspace(10, 30, 3), np.linspace(30, 100, 3), indexing="ij"))
+    P = K[:, None] / ((tau[:, None] * s + 1) * (s / wa[:, None] + 1) * (s / wb[:, None] + 1))
+    G = k[:, None] * (s / z[:, None] + 1) / s
+    L = G[:, None, :] * P[None]
+    t = np.abs(L / (1 + L)).max(axis=(1, 2)) / 1.2
+    sens = (np.abs(1 / (1 + L)) / np.abs(2 * s / (s + 1))).max(axis=(1, 2))
+    return np.maximum(t, sens)
+
+
+def stable(k: float, z: float) -> bool:
+    """Routh-free check: the closed-loop polynomial s (tau s + 1)(s/wa + 1)(s/wb + 1) + k K (s/z + 1) of every
+    grid plant has its roots left of the axis."""
+    for K in np.linspace(1, 3, 3):
+        for tau in np.linspace(0.5, 2, 3):
+            for wa in np.linspace(10, 30, 3):
+                for wb in np.linspace(30, 100, 3):
+                    den = np.polymul(np.polymul([tau, 1.0, 0.0], [1 / wa, 1.0]), [1 / wb, 1.0])
+                    if np.roots(np.polyadd(den, k * K * np.array([1 / z, 1.0]))).real.max() >= 0:
+                        return False
+    return True
+
+
+@pytest.fixture(scope="module")
+def ridge(tmp_path_factory):
+    """The problem and the scan's best design: over 31 zeros, the lowest k that meets both specs on the check grid
+    (a scan of 41 gains, then 30 bisections between the last failing and the first passing gain); at the zero of
+    lowest k_hf = k/z, the lowest k again on 100 times as many frequencies (the peaks between check frequencies)."""
+    path = tmp_path_factory.mktemp("ridge") / "ridge.toml"
+    path.write_text(RIDGE)
+    z = np.geomspace(0.1, 100, 31)
+    ks = np.geomspace(0.01, 100, 41)
+    ok = np.stack([excess(np.full(z.size, k), z) <= 1 for k in ks])  # (gains, zeros)
+    z, first = z[ok.any(axis=0)], np.argmax(ok, axis=0)[ok.any(axis=0)]
+    lo, hi = ks[np.maximum(first - 1, 0)], ks[first]
+    for _ in range(30):
+        m = np.sqrt(lo * hi)
+        good = excess(m, z) <= 1
+        lo, hi = np.where(good, lo, m), np.where(good, m, hi)
+    i = int(np.argmin(hi / z))
+    zi = np.array([z[i]])
+    lo, hi = np.array([lo[i]]), np.array([hi[i] * 1.01])
+    for _ in range(30):
+        m = np.sqrt(lo * hi)
+        good = excess(m, zi, 30_000) <= 1
+        lo, hi = np.where(good, lo, m), np.where(good, m, hi)
+    k, zi = float(hi[0]) * (1 + 1e-6), float(zi[0])
+    assert excess(np.array([k]), np.array([zi]), 30_000)[0] <= 1 < excess(np.array([k * 0.999]), np.array([zi]))[0]
+    assert stable(k, zi)
+    design = Design(TF(np.array([-zi]), np.array([0.0]), k / zi), TF(np.zeros(0), np.zeros(0), 1.0))
+    return pb.load(path), design, np.log(k / zi)
+
+
+def test_the_scan_design_is_certified_at_the_edge(ridge):
+    problem, design, _ = ridge
+    report = certify(problem, design)
+    assert report.ok  # the grid plants are the family's extremes here, so the box search finds nothing worse
+    assert min(r.margin_db for r in report.specs) < 0.01  # at the edge: 0.1 % less gain fails the scan
+
+
+def test_a_warm_start_from_a_certified_design_never_ends_worse(ridge):
+    problem, design, objective = ridge
+    sol = qftopt.solve(problem, starts=1, jobs=1, initial=design, prove_time=None, bound_time=None)
+    assert sol.ok
+    assert np.log(sol.design.controller.gain) <= objective + 1e-9
+    assert certify(problem, sol.design).ok
+
+
+def test_a_cold_solve_comes_within_half_a_db_of_the_scan(ridge):
+    problem, _, objective = ridge
+    sol = qftopt.solve(problem, prove_time=None, bound_time=None)
+    assert sol.ok
+    assert DB * np.log(sol.design.controller.gain) <= DB * objective + 0.5
