@@ -8,8 +8,8 @@ wall time, and the fraction of single starts that pass the screen.
 Each solve runs in this process with the CLI's defaults otherwise (seed 0, 2 worker processes).
 
 ``--optimality`` (issue 17) prints instead, per problem with a bounded objective: the default solve's
-objective, the lower bound (:func:`qftopt.synth.lowerbound.lower_bound`, started with that objective as the
-incumbent, "unfinished" when the budget ends first) and the gap; then the richer structures, one more real
+objective, the lower bound that solve computes (``bound_time``, :func:`qftopt.synth.lowerbound.lower_bound` with
+that objective as the incumbent, "unfinished" when the budget ends first) and the gap; then the richer structures, one more real
 zero and real pole on the controller and, separately, on the prefilter (the relative degree unchanged, so
 the objective stays comparable), solved at default flags cold and warm from the bundled design (embedded
 with the extra zero cancelling the extra pole, :func:`qftopt.synth.start.embed`), each against the bundled
@@ -28,7 +28,6 @@ import numpy as np
 
 from qftopt.problem import loader as pb
 from qftopt.synth import solve
-from qftopt.synth.lowerbound import lower_bound
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -95,21 +94,19 @@ def optimality(names: list[str], bound_seconds: float) -> None:
     for name in names:
         problem = dataclasses.replace(pb.load(ROOT / "problems" / f"{name}.toml"), reference=None)
         t0 = time.perf_counter()
-        sol = solve(problem, jobs=2)
+        # solve's own bound: of the structure the design has (a design with corners removed at the box edge has its own)
+        sol = solve(problem, jobs=2, bound_time=bound_seconds)
         t1 = time.perf_counter()
         solved[name] = (problem, sol)
         if not sol.ok:
             print(f"| {name} | {sol.status} | | | | {t1 - t0:.1f} | {_load()} |", flush=True)
             continue
-        # the bound is of the structure the design has: a design with corners removed at the box edge has its own
-        bounded = dataclasses.replace(problem, controller=dataclasses.replace(
-            problem.controller, **sol.resolved["structure"]["controller"])) if sol.resolved else problem
-        lb = lower_bound(bounded, seconds=bound_seconds, incumbent=sol.best.objective)
-        t2 = time.perf_counter()
+        lb = sol.lower_bound
         gap = "" if lb.status == "unsupported" else f"{lb.gap_db(sol.best.objective):.3f}"
         value = "" if lb.status == "unsupported" else f"{lb.value_db:.3f}"
-        print(f"| {name} | {_objective_db(sol)} | {value} | {lb.status} | {gap} | {t1 - t0:.1f}, {t2 - t1:.1f} | "
-              f"{_load()} |", flush=True)
+        bound_s = sol.timings.get("bound", 0.0)
+        print(f"| {name} | {_objective_db(sol)} | {value} | {lb.status} | {gap} | {t1 - t0 - bound_s:.1f}, "
+              f"{bound_s:.1f} | {_load()} |", flush=True)
     print()
     print("| problem | structure | bundled dB | cold dB | warm from bundled dB | never worse (warm, cold) | load |")
     print("|---|---|---:|---:|---:|---|---|")
