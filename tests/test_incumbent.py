@@ -124,3 +124,15 @@ def test_a_cold_solve_comes_within_half_a_db_of_the_scan(ridge):
     sol = qftopt.solve(problem, prove_time=None, bound_time=None)
     assert sol.ok
     assert DB * np.log(sol.design.controller.gain) <= DB * objective + 0.5
+
+
+def test_the_lower_bound_holds_below_the_scan_design_and_closes_near_it(ridge):
+    """The bound is over every certified design of the structure, the scan's edge design among them; on this ridge
+    it also closes within 0.1 dB of it (a box budget: the same result at any load)."""
+    from qftopt.synth.lowerbound import lower_bound
+
+    problem, _, objective = ridge
+    lb = lower_bound(problem, seconds=600, max_boxes=1500)
+    assert lb.status == "closed"
+    assert lb.value <= objective
+    assert DB * lb.value >= DB * objective - 0.1

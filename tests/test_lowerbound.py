@@ -150,3 +150,18 @@ def test_solve_reports_the_bound_and_the_gap(tmp_path):
     assert got["value_db"] == pytest.approx(DB * lb.value) and got["gap_db"] == pytest.approx(DB * (k_hf - lb.value))
     assert got["best_node_bound"] == (lb.status == "unfinished")
     assert qftopt.solve(problem, starts=1, jobs=1, prove_time=None, bound_time=None).lower_bound is None
+
+
+def test_a_delay_loop_gets_a_bound_without_stability_plants(tmp_path):
+    """exp(-T s) has no pole list, so no plant's closed loop can be tested by zero exclusion: the bound is then of
+    the magnitude rows alone (still a relaxation), says so (no stability plants), and stays below the k_hf of a
+    certified design, G = (s + 1)/s (L = K exp(-tau s)/s: crossover at K rad/s with 67 degrees of phase margin)."""
+    path = tmp_path / "delay.toml"
+    path.write_text(PI_LAG.replace('tf = "K / ((s + 1)*(tau*s + 1))"', 'tf = "K*exp(-tau*s)/(s + 1)"')
+                    .replace("tau = { min = 0.1, max = 0.5 }", "tau = { min = 0.1, max = 0.2 }"))
+    problem = pb.load(path)
+    design = Design(TF(np.array([-1.0]), np.array([0.0]), 1.0), TF(np.zeros(0), np.zeros(0), 1.0))
+    assert certify(problem, design).ok
+    lb = lower_bound(problem, seconds=600, max_boxes=60)
+    assert lb.stability_plants == 0 and lb.status in ("closed", "unfinished")
+    assert lb.value <= 0.0  # log k_hf of the design

@@ -185,6 +185,8 @@ class Instability:
         the closed-loop poles p; -inf where c is not finite. Above UNSTABLE: a root right of the axis; every
         one below -UNSTABLE: stable (a root on the axis is neither)."""
         out = np.full((shapes.shape[0], len(self.plants)), -np.inf)
+        if not self.active:  # no plant could be tested (e.g. a delay loop): (n, 0), every box counts as stable
+            return out
         for i, (x, cl) in enumerate(zip(shapes, c)):
             if not np.isfinite(cl):
                 continue
