@@ -27,7 +27,9 @@ import numpy as np
 from ..problem import expr as ex
 from ..problem.model import Problem
 from ..qft import family as fam
+from ..verify import forms
 from ..verify import interval as iv
+from ..verify import laurent as lr
 from . import shapebox as sb
 from .frequencies import subset
 
@@ -54,7 +56,7 @@ def _arg_range(re, im) -> tuple[np.ndarray, np.ndarray]:
 
 def _real_range(box: iv.Dual, centre: iv.Dual, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper bound of a real function: the natural enclosure intersected with the mean-value form."""
-    upper = iv.mean_value_upper(box, centre, radius)
+    upper = forms.mean_value_upper(box, centre, radius)
     lower = box.v.re[0]
     if box.g is not None:
         slope = np.maximum(np.abs(box.g.re[0]), np.abs(box.g.re[1]))
@@ -73,9 +75,9 @@ class PlantCells:
 
     def _lau(self, form: str, lo: np.ndarray, hi: np.ndarray, grad: bool):
         xs = iv.variables(lo[None], hi[None], grad)
-        ctx = iv.Context(xs[0], cancel=False)
-        s = iv.frequency(form, ctx)
-        const = lambda v: iv.Lau.of(iv.Dual.lift(v), ctx)
+        ctx = lr.Context(xs[0], cancel=False)
+        s = lr.frequency(form, ctx)
+        const = lambda v: lr.Lau.of(iv.Dual.lift(v), ctx)
         env = {k: const(v) for k, v in self.problem.constants.items()}
         env.update({k: const(v) for k, v in self.values.items()})
         ev = lambda e: ex.evaluate(e, s, env, exp=iv.no_exp, num=const)
@@ -93,7 +95,7 @@ class PlantCells:
                 if not fb:
                     phase.append((np.zeros_like(lo), np.zeros_like(lo)))
                     continue
-                rect = iv.mean_value_complex(iv._prod(fb), iv._prod(fm), r)
+                rect = forms.mean_value_complex(lr._prod(fb), lr._prod(fm), r)
                 phase.append(_arg_range(rect.re, rect.im))
             lm_lo, lm_hi = 0.5 * np.log(np.maximum(m_lo, 0.0)), 0.5 * np.log(m_hi)
         (n_lo, n_hi), (d_lo, d_hi) = phase
