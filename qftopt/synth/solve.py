@@ -7,7 +7,11 @@ exchange loop (:mod:`.exchange`), and the NLP vector maps back to a
 :class:`qftopt.lti.design.Design`, which :func:`qftopt.verify.sampled.certify` must pass. The interval
 proof (:mod:`qftopt.verify.rigorous`) then runs on it within a budget: a counterexample it finds joins the
 working set and the exchange loop goes on (an exact separation oracle), so the design returned is proved,
-or verified with the proof's unresolved fractions.
+or verified with the proof's unresolved fractions. The candidates (every start's screened result, and a warm
+start's own design) are examined best first, and the design that stands replaces the incumbent only if it is
+better (:mod:`.incumbent`): a warm start from a certified design never ends worse than it. Last, a lower
+bound on the objective over every certified design of the design's structure (:mod:`.lowerbound`) within
+its own budget gives the gap.
 """
 
 from __future__ import annotations
@@ -25,7 +29,9 @@ from ..qft import family as fam
 from ..verify import verdict
 from ..verify.sampled import Report, certify
 from . import degenerate, exchange, parallel
+from . import incumbent as inc
 from .frequencies import spec_edges
+from .lowerbound import LowerBound, lower_bound
 from .screen import Screen
 from .start import design_point, initial_points, reference_point
 from .structure import Layout
@@ -50,6 +56,7 @@ class Solution:
     responses: object = None  # qftopt.qft.dense.Responses of ``family`` on the check grid (kept for the metrics)
     reason: str = ""  # why not converged, e.g. "locally infeasible from 4 starts"
     refuted: int = 0  # designs that passed the sampled check and that the interval proof refuted
+    lower_bound: LowerBound | None = None  # on the objective of the design's structure (None: not computed)
 
     @property
     def ok(self) -> bool:
@@ -59,6 +66,12 @@ class Solution:
     def describe(self) -> str:
         """The status with its reason, e.g. ``not converged (locally infeasible from 4 starts)``."""
         return f"{self.status} ({self.reason})" if self.reason else self.status
+
+    def gap_line(self) -> str | None:
+        """``objective X dB, lower bound Y dB (gap Z dB)``, or None without a design or a bound."""
+        if self.design is None or self.lower_bound is None:
+            return None
+        return self.lower_bound.gap_line(self.best.objective)
 
 
 RESOLVE_TOLERANCE = 0.01  # natural-log units of the objective (0.09 dB of a gain)
@@ -77,7 +90,8 @@ def _run_start(s: dict, i: int) -> exchange.StartResult:
 
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progress=None,
-          initial: Design | None = None, prove_time: float | None = verdict.PROVE_TIME) -> Solution:
+          initial: Design | None = None, prove_time: float | None = verdict.PROVE_TIME,
+          bound_time: float | None = None) -> Solution:
     """Synthesise a controller and prefilter for ``problem``, verify it and prove it.
 
     Parameters
@@ -92,6 +106,10 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     prove_time : seconds for the interval proof of the design that passes the sampled check (None or 0: no
         proof, the result is at best "verified"). A violation the proof finds joins the exchange loop's working
         set, and the loop goes on; the budget is shared by every proof of the solve.
+    bound_time : seconds for the lower bound on the objective of the returned design's structure
+        (:func:`.lowerbound.lower_bound`, with the design as its incumbent); past it the best node bound is
+        kept, labelled "unfinished". None or 0 (the default here, so that the studies' many solves take no
+        bound): no bound. :func:`qftopt.api.solve` and ``qftopt solve`` ask for ``verdict.BOUND_TIME``.
     """
     t0 = time.perf_counter()
     layout = Layout.of(problem.controller, problem.prefilter)
@@ -121,14 +139,18 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     t_search = time.perf_counter() - t0 - t_setup
     timings = {"setup": t_setup, "search": t_search, "certify": 0.0, "prove": 0.0}
     # with hf_gain, a corner at the box's top edge lowers k_hf without a better loop: such candidates
-    # (resolved below) come after the others
-    edge_first = problem.objective.minimize == "hf_gain"
-    candidates = sorted((r for r in results if r.status == "screened"),
-                        key=lambda r: (edge_first and degenerate.has_top_edge(layout, r.x), r.objective, r.start))
+    # (resolved below) come after the others (:func:`.incumbent.rank`); a warm start's own design is one more
+    candidates = [r for r in results if r.status == "screened"]
+    if x_init is not None:
+        candidates.append(inc.initial_candidate(problem, layout, x_init, results[0], x_ref))
+    candidates.sort(key=lambda r: (*inc.rank(problem, layout, r.x, r.objective), r.start))
     report, binding, refuted = None, [], 0
     store = screen.check_grid(np.asarray(problem.grid.check, dtype=float), family.size)  # no plant evaluated twice
     budget = {"left": float(prove_time or 0.0), "total": float(prove_time or 0.0), "jobs": jobs}
+    best, best_rank, best_problem = None, None, problem  # the incumbent: the best design that stands so far
     for r in candidates:
+        if not inc.better(inc.rank(problem, layout, r.x, r.objective), best_rank):
+            continue  # cannot beat the incumbent (a refutation raised its objective above the next candidates')
         design = _design(problem, layout, r)
         t1 = time.perf_counter()
         report = certify(problem, design, family=family, store=store)
@@ -136,7 +158,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         if not report.ok:
             binding = _report_binding(report)
             if progress:
-                progress(f"start {r.start}: the screen passed but the sampled certificate failed; trying the next")
+                progress(f"{_name(r)}: the screen passed but the sampled certificate failed; trying the next")
             continue
         spread_note(problem, design, store, report)
         sol = Solution(verdict.VERIFIED, design, report, results, timings,
@@ -147,14 +169,22 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         if problem.objective.minimize != "nearest_reference":
             t1 = time.perf_counter()
             work = _resolve_degenerate(problem, layout, screen, sol, progress)
-            timings["degenerate"] = time.perf_counter() - t1
+            timings["degenerate"] = timings.get("degenerate", 0.0) + time.perf_counter() - t1
         stands = _prove(*work, screen, sol, budget, x_ref, progress)
         refuted += sol.refuted
-        if stands:
-            sol.refuted = refuted
-            timings["total"] = time.perf_counter() - t0
-            return sol
-        binding, report = sol.binding, sol.report
+        if not stands:
+            binding, report = sol.binding, sol.report
+            continue
+        got = inc.stood_rank(problem, layout, sol.best, sol.resolved)
+        if inc.better(got, best_rank):
+            if progress and best is not None:
+                progress(f"{_name(r)}: a better design stands; it replaces the incumbent")
+            best, best_rank, best_problem = sol, got, work[0]
+    if best is not None:
+        best.refuted = refuted
+        _bound(best_problem, best, bound_time, progress)
+        timings["total"] = time.perf_counter() - t0
+        return best
     timings["total"] = time.perf_counter() - t0
     failed = min(results, key=lambda r: (r.binding[0]["excess"] if r.binding else np.inf))
     infeasible = sum(r.status == "locally infeasible" for r in results)
@@ -213,6 +243,19 @@ def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budg
         if sol.changes and x_ref is not None:
             sol.changes = layout.changes(r.x[: layout.size], x_ref)
     return False
+
+
+def _bound(problem: Problem, sol: Solution, seconds: float | None, progress) -> None:
+    """``sol.lower_bound`` within ``seconds``: the bound of ``problem``'s structure (the design's, after a
+    degenerate corner is removed), with the design's objective as the incumbent."""
+    if not seconds:
+        return
+    t1 = time.perf_counter()
+    sol.lower_bound = lower_bound(problem, seconds=seconds, incumbent=sol.best.objective, progress=progress,
+                                  family=sol.family)
+    sol.timings["bound"] = time.perf_counter() - t1
+    if progress:
+        progress(sol.gap_line())
 
 
 def _report_binding(report: Report) -> list[dict]:
@@ -274,7 +317,11 @@ def screen_frequencies(problem: Problem) -> np.ndarray:
     return np.union1d(w, spec_edges(problem, w[0], w[-1]))
 
 
+def _name(r: exchange.StartResult) -> str:
+    return "the initial design" if r.start < 0 else f"start {r.start}"
+
+
 def _design(problem: Problem, layout: Layout, r: exchange.StartResult) -> Design:
     x = r.x[: layout.size]
     g, f = layout.controller.to_tf(x), layout.prefilter.to_tf(x)
-    return Design(g, f, name=f"{problem.name} (qftopt, start {r.start})")
+    return Design(g, f, name=f"{problem.name} (qftopt, {_name(r)})")
