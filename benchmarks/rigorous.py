@@ -25,10 +25,10 @@ import os
 import time
 from pathlib import Path
 
+from qftopt import parallel
 from qftopt.errors import ProblemError
 from qftopt.lti import design as dz
 from qftopt.problem import loader as pb
-from qftopt.synth import parallel
 from qftopt.verify import enclosures as en
 from qftopt.verify import rigorous as rg
 

@@ -155,7 +155,7 @@ def certify(problem: Problem, design: Design | str | Path = "reference", prove_t
     if report.ok and prove_time:
         if progress:
             progress(f"the sampled check passed; proving over the whole box and band (budget {prove_time:g} s)")
-        from .synth.parallel import pmap
+        from .parallel import pmap
 
         verdict.prove(problem, design, report, prove_time, progress=progress is not None, jobs=jobs, pmap=pmap)
     return report

@@ -318,7 +318,7 @@ if __name__ == "__main__":
     mp.set_start_method("spawn")
     from qftopt.problem import loader as pb
     from qftopt.lti import design as dz
-    from qftopt.synth import parallel
+    from qftopt import parallel
     from qftopt.verify import rigorous as rg
     prob = pb.load(sys.argv[1])
     report = rg.prove(prob, dz.reference(prob), np.inf, max_boxes=20000, jobs=2, pmap=parallel.pmap)

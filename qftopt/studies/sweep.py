@@ -194,7 +194,7 @@ def _executor(spec: str, jobs: int) -> tuple[Executor | None, int, Callable[[], 
     if spec == "local":
         if jobs == 1:
             return None, 1, lambda: None
-        from ..synth.parallel import pool as process_pool
+        from ..parallel import pool as process_pool
 
         pool = process_pool(jobs)
         return pool, jobs, lambda: pool.shutdown(wait=True, cancel_futures=True)

@@ -116,8 +116,8 @@ def _solve(source: dict, path: str, fields: dict, starts: int, seed: int) -> dic
 
 
 def store(out: Path, jobs: int = 2, starts: int = STARTS) -> None:
+    from ..parallel import pool
     from ..problem.loader import load as load_problem
-    from ..synth.parallel import pool
 
     problem = load_problem(PROBLEM)
     todo = variants()

@@ -22,13 +22,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import parallel
 from ..errors import ProblemError
 from ..lti.design import Design
 from ..problem.model import Problem
 from ..qft import family as fam
 from ..verify import verdict
 from ..verify.sampled import Report, certify
-from . import degenerate, exchange, parallel
+from . import degenerate, exchange
 from . import incumbent as inc
 from .frequencies import spec_edges
 from .lowerbound import LowerBound, lower_bound

@@ -18,13 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..parallel import pmap
 from ..problem.model import Problem
 from ..qft import bounds as qft
 from ..qft import specs as sp
 from ..qft.dense import needs_disturbance
 from ..qft.family import PlantFamily
 from ..qft.spread import union
-from .parallel import pmap
 
 N_PHASE = 64  # rows per frequency
 OUTLINE_ALL = 96  # templates of at most this many plants are used whole

@@ -28,7 +28,7 @@ one member's poles are computed in floating point (the certificate's), and the r
 
 Scheduling: every (spec, model, side, frequency form) is one branch and bound. In a pass each gets an equal
 share of the time left (times ``jobs``, the worker processes that run them side by side through the ``pmap``
-passed in, e.g. :func:`qftopt.synth.parallel.pmap`: verify sits below synth); the time that proved ones leave
+passed in, e.g. :func:`qftopt.parallel.pmap`); the time that proved ones leave
 goes, in further passes, to the unresolved ones, which resume their boxes. Workers get the problem, the design
 and the boxes as data and rebuild their enclosures, so they run under spawn as under fork. A budget of boxes
 (``max_boxes``) instead of seconds gives the same result on any machine.
@@ -115,7 +115,7 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
         depend on the machine's speed, for results that are the same everywhere (with a time limit that is not hit).
     jobs : worker processes, through ``pmap``.
     pmap : ``pmap(fn, data, n, jobs) -> [fn(data, i) for i in range(n)]`` on worker processes, e.g.
-        :func:`qftopt.synth.parallel.pmap` (passed in: verify sits below synth); serial if None.
+        :func:`qftopt.parallel.pmap`; serial if None.
     methods : the techniques used (all by default).
     """
     t0 = time.perf_counter()
