@@ -107,7 +107,8 @@ def run(args) -> int:
                       f"({c['log_change']:+.3f})")
         t = sol.timings
         print(f"  time: setup {t['setup']:.2f} s, search {t['search']:.2f} s, certify {t['certify']:.2f} s, "
-              f"prove {t['prove']:.2f} s, total {t['total']:.2f} s")
+              f"prove {t['prove']:.2f} s" + (f", lower bound {t['bound']:.2f} s" if "bound" in t else "")
+              + f", total {t['total']:.2f} s")
         print(format_report(sol.report))
         return EXIT[sol.status]
     print(f"{sol.describe()}: no design for {problem.name}")
