@@ -2,7 +2,7 @@
 run ahead in batches.
 
 The stage's fixed data (the problem, the design family and its responses at the stage frequencies, the
-prefilter fitter) reach each worker once, through the pool's initializer (:func:`.parallel.pool`, the
+prefilter fitter) reach each worker once, through the pool's initializer (:func:`qftopt.parallel.pool`, the
 platform's start method: under spawn they are pickled once per worker); a task sends only its own item (a
 frequency and its phase rows, a shape, a block of shapes). The pool is started on the first map that has
 two items or more, and serves the stage's window bounds, quick prefilter checks and unstable-gain tests.
@@ -15,7 +15,7 @@ import multiprocessing as mp
 from collections.abc import Callable, Sequence
 from typing import Self
 
-from . import parallel
+from .. import parallel
 
 _DATA: dict | None = None  # the stage's data, in a worker process
 

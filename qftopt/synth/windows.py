@@ -18,13 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..parallel import pmap
 from ..problem.model import Problem
 from ..qft import bounds as qft
 from ..qft import specs as sp
 from ..qft.dense import needs_disturbance
 from ..qft.family import PlantFamily
 from ..qft.spread import union
-from .parallel import pmap
 from .stagework import StageWork
 
 N_PHASE = 64  # rows per frequency
@@ -138,7 +138,7 @@ def stage_data(problem: Problem, family: PlantFamily, w: np.ndarray, f_ceiling: 
 
 def bounds_task(d: dict, item: tuple[int, np.ndarray]):
     """The bounds of every spec at frequency ``w[j]`` on the phase rows ``phases`` (degrees), and their union: a
-    task of :class:`.stagework.StageWork` (or of :func:`.parallel.pmap` through :func:`_bounds_at`)."""
+    task of :class:`.stagework.StageWork` (or of :func:`qftopt.parallel.pmap` through :func:`_bounds_at`)."""
     j, phases = item
     problem, family, P_all, Pd_all = d["problem"], d["family"], d["P_all"], d["Pd_all"]
     wj = d["w"][j]
@@ -169,7 +169,7 @@ def window_bounds(problem: Problem, family: PlantFamily, w: np.ndarray, phase_de
     f_ceiling : the largest |F(jw)| that the prefilter structure can reach, if finite: then the tracking
         spec also asks |T0_i| >= |T_L| / f_ceiling for every plant, T0 = G P/(1 + G P H) (the spread
         bound alone assumes a prefilter of any shape).
-    jobs : processes for the frequencies (:func:`.parallel.pmap`).
+    jobs : processes for the frequencies (:func:`qftopt.parallel.pmap`).
     work : the stage's pool, whose data (:func:`stage_data`) hold ``family``'s responses at ``w`` and
         ``f_ceiling``; then ``jobs`` is the pool's.
     """
