@@ -19,11 +19,14 @@ magnitudes keep constraints of very different sizes at a common scale.
 
 The constraint of one pair is a CasADi Function of (x, data); ``Function.map``
 applies it to every pair at once, so the graph size does not grow with the
-working set and there is no Python loop over plants.
+working set and there is no Python loop over plants. The pair function depends
+on the structure only, so its compiled code (:mod:`.compiled`) serves every
+round, start and later solve.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -32,7 +35,7 @@ import numpy as np
 
 from ..problem.cplx import Pair, abs2
 from ..qft.specs import Loop, closed_loop
-from . import nyquist
+from . import compiled, nyquist
 from .structure import Layout
 
 
@@ -50,6 +53,11 @@ class Row:
 
 DATA_ROWS = 12
 TINY = 1e-300  # keeps log|f|^2 finite where |f| underflows
+# a block of at least this many pairs has its pair function compiled if it is not cached yet. A compilation costs
+# 0.3-0.9 s once per structure and kind (then every round, start and solve loads it); the compiled Jacobian saves
+# about 7 us per pair and evaluation (the pump's first round: 31 -> 6.3 ms per Jacobian of 3573 constraints, 30-40
+# evaluations a round), so a block of this size repays it within a few rounds; smaller blocks cost little anyway
+COMPILE_MIN_PAIRS = 100
 WARM_START = {
     "ipopt.warm_start_init_point": "yes",
     "ipopt.mu_init": 1e-4,
@@ -68,6 +76,10 @@ IPOPT_OPTIONS = {
     "ipopt.mu_strategy": "adaptive",
     "ipopt.constr_viol_tol": 1e-7,
     "ipopt.hessian_approximation": "limited-memory",
+    # AMD ordering of the KKT system (a few variables against thousands of constraints): the automatic choice
+    # (which behaves like QAMD here) spent 2.6x the CPU time in MUMPS for the same iterates (the pump's round:
+    # linear algebra 1.16 -> 0.44 s, the whole IPOPT call 1.62 -> 0.89 s; the same x to 1e-12)
+    "ipopt.mumps_pivot_order": 0,
 }
 
 
@@ -96,8 +108,17 @@ class NLPResult:
     max_violation: float  # largest constraint value (log-squared units) at x, incl. the margin
     lam_g: list[np.ndarray]  # constraint multipliers, one array per block (for warm starts)
     lam_x: np.ndarray
+    slack: list[np.ndarray]  # per block, each constraint's bound minus its value at x (log-squared units)
 
 
+def mapped(layout: Layout, blocks: list[SpecBlock]) -> list[ca.Function]:
+    """Each block's pair function mapped over its pairs: compiled when it is cached or the block is large."""
+    fns = compiled.functions([_pair_function(layout, b.kind, b.noise_objective) for b in blocks],
+                             [b.n >= COMPILE_MIN_PAIRS for b in blocks])
+    return [f.map(b.n, "serial") for f, b in zip(fns, blocks)]
+
+
+@functools.lru_cache(maxsize=64)
 def _pair_function(layout: Layout, kind: str, epigraph: bool) -> ca.Function:
     n = layout.size + int(epigraph)
     x = ca.SX.sym("x", n)
@@ -153,9 +174,9 @@ def solve(layout: Layout, blocks: list[SpecBlock], x0: np.ndarray, minimize: str
     ----------
     margin : constraints hold with this much to spare (log-squared units), so that the
         dense certificate, which has no margin, passes between working points.
-    warm : multipliers of a previous solve (per block, and of the bounds). A block's
-        pairs only grow at its end, so its old multipliers keep their places; new
-        pairs start at zero.
+    warm : multipliers of the constraints (one array per block, in the order of the block's constraints, and
+        of the bounds), e.g. a previous solve's for the pairs it shares with this one (:mod:`.exchange`); a
+        block's array shorter than its constraints is padded with zeros at its end (new pairs).
     trust : if given, every variable stays within this distance of ``x0`` (log units; a quarter of it for
         dampings): a trust region for a round that follows one which left the stable region.
     fixed : variables held at ``x0`` (spread mode: the prefilter's, which no constraint involves).
@@ -190,12 +211,12 @@ def solve(layout: Layout, blocks: list[SpecBlock], x0: np.ndarray, minimize: str
 def _constraints(layout: Layout, blocks: list[SpecBlock], x, margin: float):
     """All working-pair constraints as one vector, and their upper bounds per block."""
     g, ub = [], []
+    fns = iter(mapped(layout, [b for b in blocks if b.n]))  # in block order
     for b in blocks:
         if b.n == 0:
             ub.append(np.zeros(0))
             continue
-        f = _pair_function(layout, b.kind, b.noise_objective).map(b.n, "serial")
-        gk = f(x if b.noise_objective else x[: layout.size], ca.DM(b.data))  # the epigraph variable is last
+        gk = next(fns)(x if b.noise_objective else x[: layout.size], ca.DM(b.data))  # the epigraph variable is last
         g.append(ca.vec(gk))
         ub.append(np.zeros(gk.numel()) if b.noise_objective else -_margins(b, margin))
     for block in (layout.controller, layout.prefilter):  # linear bounds on lim s^r G(s)
@@ -217,8 +238,14 @@ def _run(x, obj, gg, args, options, sizes, t0) -> NLPResult:
         iterations=int(stats.get("iter_count", 0)), seconds=time.perf_counter() - t1, build_seconds=t1 - t0,
         max_violation=float(gv.max()) if gv.size else -np.inf,
         lam_g=np.split(np.asarray(sol["lam_g"]).ravel(), np.cumsum(sizes)[:-1]),
-        lam_x=np.asarray(sol["lam_x"]).ravel(),
+        lam_x=np.asarray(sol["lam_x"]).ravel(), slack=np.split(-gv, np.cumsum(sizes)[:-1]),
     )
+
+
+def rows_per_pair(b: SpecBlock) -> int:
+    """Constraints per working pair of ``b`` (tracking and spread: an upper and a lower one), contiguous in the
+    NLP's constraint vector."""
+    return 2 if b.kind in ("tracking", "spread") and not b.noise_objective else 1
 
 
 def _margins(b: SpecBlock, margin: float) -> np.ndarray:
@@ -229,7 +256,7 @@ def _margins(b: SpecBlock, margin: float) -> np.ndarray:
     """
     if b.kind in ("nyquist", "side"):
         return np.zeros(b.n)
-    if b.kind not in ("tracking", "spread"):
+    if rows_per_pair(b) == 1:
         return np.full(b.n, margin)
     m = np.minimum(margin, 0.05 * (b.data[Row.UPPER] - b.data[Row.LOWER]))
     return np.repeat(m, 2)
