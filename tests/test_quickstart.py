@@ -74,3 +74,19 @@ def test_the_readme_exit_codes_are_the_cli_s():
     assert EXIT["violated"] == EXIT["not converged"]
     for status in ("proved", "verified", "violated"):
         assert f"{EXIT[status]} {status}" in README
+
+
+def test_the_readme_api_example_runs_as_printed(tmp_path, monkeypatch):
+    """The README's Python block, executed as printed in a folder holding the quickstart's motor.toml."""
+    block = re.search(r"## Python API\n\n```python\n(.*?)```", README, re.DOTALL)
+    assert block, "README has no Python API block"
+    monkeypatch.chdir(tmp_path)
+    Path("motor.toml").write_text(quickstart_file(), encoding="utf-8")
+    scope: dict = {}
+    exec(compile(block.group(1), "README.md", "exec"), scope)  # noqa: S102 - the README's own example
+    assert scope["sol"].status == "proved" and scope["report"].status == "proved"
+    saved = json.loads(Path("design.json").read_text(encoding="utf-8"))
+    assert saved["status"] == "proved"
+    w = np.geomspace(0.1, 100.0, 9)
+    typed = np.polyval(saved["controller"]["num"], 1j * w) / np.polyval(saved["controller"]["den"], 1j * w)
+    np.testing.assert_allclose(scope["G"](1j * w), typed, rtol=1e-9)
