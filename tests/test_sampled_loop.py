@@ -208,3 +208,7 @@ def test_the_figures_draw_the_loop_as_it_runs():
     T = problem.sampling.ts
     np.testing.assert_allclose(np.angle(ratio), -1.5 * w * T, atol=1e-4)
     np.testing.assert_allclose(np.abs(ratio), 1.0, atol=1e-4)
+    # the prefilter runs sampled too, but the hold and the delay act on the controller's output only
+    _, f_run = smp.blocks(problem, design)
+    f_ratio = f_run.freqresp(w) / design.prefilter.freqresp(w)
+    np.testing.assert_allclose(f_ratio, 1.0, atol=1e-4)

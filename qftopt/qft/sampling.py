@@ -90,9 +90,16 @@ class Running:
         return running(self.tf, self.sampling)(w)
 
 
+def blocks(problem: Problem, design) -> tuple[Running, Running]:
+    """The controller and the prefilter as they run in ``problem``'s loop, each with its own sampling (the
+    prefilter's has no hold: the controller's output is what the hold and the delay act on)."""
+    return Running(design.controller, problem.controller.sampling), Running(design.prefilter, problem.prefilter.sampling)
+
+
 def responses(problem: Problem, design) -> tuple[Callable, Callable]:
     """The controller's and the prefilter's responses (callables of w, rad/s) as they run in ``problem``'s loop."""
-    return running(design.controller, problem.controller.sampling), running(design.prefilter, problem.prefilter.sampling)
+    g, f = blocks(problem, design)
+    return g.freqresp, f.freqresp
 
 
 def _sections(tf: TF) -> env.StateSpace:

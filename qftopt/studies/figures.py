@@ -68,7 +68,7 @@ def _nominal_loop(problem, family, controller: TF, w):
     """The nominal loop as it runs (the sampled controller, its hold and delay, up to the Nyquist frequency)."""
     if problem.sampling is not None:
         w = w[w <= problem.sampling.nyquist]
-        controller = sm.Running(controller, problem.sampling)
+        controller = sm.Running(controller, problem.controller.sampling)
     H = problem.sensor_response(w)
     P0 = family.response(w, rows=np.array([family.nominal]))[0]
     return w, controller.freqresp(w) * P0 * H
@@ -112,7 +112,7 @@ def build_figures(problem: Problem, design: Design, w: np.ndarray, paper: bool =
     progress = progress or (lambda msg: None)
     family = fam.build(problem)
     figs = {}
-    g_run, f_run = (sm.Running(b, problem.sampling) for b in (design.controller, design.prefilter))
+    g_run, f_run = sm.blocks(problem, design)
     progress(f"{family.size} plants, {w.size} frequencies: templates")
     fig, ax = plots.new_figure(size=(10, 7))
     plots.plot_templates(ax[0, 0], qft.templates(family, w), f"{problem.name}: plant templates at {w.size} "
@@ -154,7 +154,7 @@ def build_figures(problem: Problem, design: Design, w: np.ndarray, paper: bool =
         prefilters.append((f"F(s) = {_describe(design.prefilter)} ({design.name})", design.prefilter))
         fig, axes = plots.new_figure(1, len(prefilters), size=(6.5, 5.5))
         for ax, letter, (label, f) in zip(axes.flat, "abc", prefilters):
-            T = plots.closed_loop_values("tracking", family, g_run, sm.Running(f, problem.sampling), wt)
+            T = plots.closed_loop_values("tracking", family, g_run, sm.Running(f, problem.prefilter.sampling), wt)
             plots.plot_tracking(ax, wt, T, up, lo, f"({letter}) {label}" if paper else f"{problem.name}: |T| with {label}")
         if paper:
             fig.suptitle(f"{problem.name}: closed-loop frequency responses with G of {design.name} (paper Fig. 8)",
