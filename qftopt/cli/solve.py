@@ -30,7 +30,7 @@ def add_parser(sub):
     p.add_argument("--starts", type=int, default=4,
                    help="NLP starts: the reference (when its structure matches), then the global stage's best (default 4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes for the starts (default 2)")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes for the starts and the interval proof (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--objective", choices=pb.OBJECTIVES, help="override [objective] minimize")
     p.add_argument("--frequency", type=float, help="with --objective gain_at: the frequency, rad/s")
