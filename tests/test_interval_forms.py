@@ -115,6 +115,56 @@ def test_the_jet_derivatives_of_a_rational_function():
         assert np.all(part.re[1] - part.re[0] <= 1e-12 * (1 + np.abs(want)))
 
 
+def _rational(p, t):
+    """f = (1 + p^2 t^2) / (1 + p t^2) = |1 + j p t|^2 / (1 + p t^2), with f_t and f_tt typed by hand."""
+    num, den = 1 + p**2 * t**2, 1 + p * t**2
+    dnum, dden, ddnum, ddden = 2 * p**2 * t, 2 * p * t, 2 * p**2, 2 * p
+    d1 = (dnum * den - num * dden) / den**2
+    d2 = ((ddnum * den - num * ddden) * den - 2 * dden * (dnum * den - num * dden)) / den**3
+    return num / den, d1, d2
+
+
+@settings(max_examples=60, deadline=None)
+@given(p0=st.floats(0.2, 3.0), pw=st.floats(1e-6, 2.0), t0=st.floats(0.0, 2.0), tw=st.floats(0.0, 1.0),
+       seed=st.integers(0, 2**31))
+def test_the_mean_value_jet_contains_every_sampled_derivative(p0, pw, t0, tw, seed):
+    """jet.tighten: each Taylor coefficient in the mean-value form about the parameter's centre, against f, f_t, f_tt
+    typed by hand at 2000 points of the box (its corners among them)."""
+    lo, hi = np.array([[p0], [t0]]), np.array([[p0 + pw], [t0 + tw]])
+
+    def f(xs):
+        p, t = xs
+        return (1.0 + p * (t * 1j)).abs2() / (1.0 + p * t * t)
+
+    c = 0.5 * (lo + hi)
+    r = np.maximum(iv._up(hi[:1] - c[:1]), iv._up(c[:1] - lo[:1]))
+    mid_lo, mid_hi = np.array([c[0], lo[1]]), np.array([c[0], hi[1]])
+    tight = jet.tighten(f(jet.dual_variables(lo, hi)), f(jet.variables(mid_lo, mid_hi)), r)
+    rng = np.random.default_rng(seed)
+    x = lo + rng.random((2, 2000)) * (hi - lo)
+    x[:, :4] = [[lo[0, 0], lo[0, 0], hi[0, 0], hi[0, 0]], [lo[1, 0], hi[1, 0], lo[1, 0], hi[1, 0]]]
+    for part, want in zip((tight.v, tight.d1, tight.d2), _rational(*x)):
+        slack = 1e-12 * (1 + np.abs(want))
+        assert np.all(part.re[0][0] <= want + slack) and np.all(want - slack <= part.re[1][0])
+
+
+def test_the_mean_value_jet_shrinks_with_the_square_of_the_width():
+    """f_tt over p in [1 - h, 1 + h], t = 0.5: the natural jet's excess width over the true range shrinks like h, the
+    mean-value jet's like h^2 (the true range from a dense scan of the typed f_tt)."""
+    excess = {"natural": [], "tight": []}
+    for h in (1e-2, 1e-3):
+        lo, hi = np.array([[1 - h], [0.5]]), np.array([[1 + h], [0.5]])
+        f = lambda xs: (1.0 + xs[0] * (xs[1] * 1j)).abs2() / (1.0 + xs[0] * xs[1] * xs[1])
+        r = np.array([[iv._up(h)]])
+        tight = jet.tighten(f(jet.dual_variables(lo, hi)), f(jet.variables(np.array([[1.0], [0.5]]),
+                                                                            np.array([[1.0], [0.5]]))), r)
+        true = _rational(np.linspace(1 - h, 1 + h, 20001), 0.5)[2]
+        for name, jt in (("natural", f(jet.variables(lo, hi))), ("tight", tight)):
+            excess[name].append((jt.d2.re[1][0] - jt.d2.re[0][0]) - (true.max() - true.min()))
+    assert excess["natural"][1] > 0.05 * excess["natural"][0]  # linear: a tenth of the width, about a tenth
+    assert excess["tight"][1] < 0.02 * excess["tight"][0]  # quadratic: about a hundredth
+
+
 PROBLEMS = {n: pb.load(ROOT / "problems" / f"{n}.toml") for n in ("pump_actuator", "qft_toolbox_ex2")}
 
 

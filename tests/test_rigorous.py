@@ -19,8 +19,8 @@ from qftopt.cli import main
 from qftopt.lti import design as dz
 from qftopt.problem import expr as ex
 from qftopt.problem import loader as pb
+from qftopt.verify import bnb, forms
 from qftopt.verify import enclosures as en
-from qftopt.verify import forms
 from qftopt.verify import interval as iv
 from qftopt.verify import rigorous as rg
 from qftopt.verify import sampled as verify
@@ -264,6 +264,37 @@ def test_a_margin_that_turns_at_zero_frequency_is_refuted():
     upper, lower = _vanishing_ratio(np.array([[k]]), np.array([[w]]), 2.0)
     assert w <= 0.5 and o.point["excess"] == pytest.approx(20 * np.log10(max(upper, 1 / lower)), rel=1e-9)
     assert o.point["excess"] > 1e-9
+
+
+@pytest.mark.parametrize("model, change", [(0, "gain"), (3, "gain"), (3, "lead")])
+def test_a_prefilter_a_hair_too_high_is_refuted_where_the_taylor_form_works(model, change):
+    """The pump's solved design with F a hair too high at low frequency, where the tracking margin vanishes and the
+    (mean-value) Taylor form proves boxes: "gain", F's gain 1 + 1e-6 times higher, so |T / T_U| -> 1 + 1e-6 as
+    w -> 0; "lead", F times (s / z + 1) / (s / (z (1 + 1e-5)) + 1) with z = sqrt(2e-4), which adds 0.1 w^2 to
+    |F|^2 below z: more than P4's margin of about -0.053 w^2 (|T / T_U|^2 - 1 at its worst plant, by NumPy) and less
+    than P1's. The branch and bound must refute it below 0.01 rad/s; the point's excess is recomputed here by NumPy."""
+    prob = PROBLEMS["pump_actuator"]
+    good = dz.load(ROOT / "docs" / "designs" / "pump_actuator.json")
+    f = good.prefilter
+    if change == "gain":
+        bad = dz.Design(good.controller, dz.TF(f.zeros, f.poles, f.gain * (1 + 1e-6)))
+    else:
+        z1 = np.sqrt(2e-4)
+        z2 = z1 * (1 + 1e-5)
+        bad = dz.Design(good.controller, dz.TF(np.r_[f.zeros, -z1], np.r_[f.poles, -z2], f.gain * z2 / z1))
+    task = en.build(prob, bad, en.Key(0, model, "low", 0))
+    assert task.taylor is not None
+    res = bnb.run(task, np.inf, 20_000)
+    assert res.point is not None and res.frequency < 0.01
+    names = en.free(prob, model)
+    w = np.array([res.frequency])
+    env = {**{k: np.asarray(v) for k, v in prob.constants.items()}, **{p.name: p.nominal for p in prob.parameters},
+           **{p.name: np.array([res.point[j]]) for j, p in enumerate(names)}}
+    P = ex.freqresp(prob.plants[model].tf, w, env)
+    G, F = bad.controller.freqresp(w), bad.prefilter.freqresp(w)
+    H = ex.freqresp(prob.sensor, w, dict(prob.constants))
+    db = 20 * np.log10(np.abs(F * G * P / (1 + G * P * H) / ex.freqresp(prob.specs[0].upper, w, dict(prob.constants))))
+    assert db[0] > 1e-9 and res.excess == pytest.approx(db[0], rel=1e-6)
 
 
 # ---------------------------------------------------------------- the command line

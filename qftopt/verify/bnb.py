@@ -68,7 +68,7 @@ class Task:
     threshold: float = 0.0
     violated: Callable | None = None
     reduce: bool = True  # reduce boxes to faces where monotone
-    taylor: Callable | None = None  # (lo, hi) -> Jets of the forms: the Taylor form at t = 0 (see jet)
+    taylor: Callable | None = None  # (lo, hi, tight) -> Jets of the forms: the Taylor form at t = 0 (see jet)
 
 
 @dataclass
@@ -181,13 +181,15 @@ def run(task: Task, budget: float, max_boxes: float = np.inf, progress: Callable
 
 
 def _taylor(task: Task, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The Taylor form's upper bound over each box, (B,): f(0, P), f'(0, P) and f''([0, t_hi] x P) (see jet)."""
+    """The Taylor form's upper bound over each box, (B,): f(0, P), f'(0, P) and f''([0, t_hi] x P) (see jet), the
+    last in its mean-value form over the parameters (its sign over P is what proves a vanishing margin: the natural
+    enclosure of f'' widens linearly with P's width, the mean-value form with its square)."""
     at0, from0 = lo.copy(), lo.copy()
     at0[-1] = from0[-1] = 0.0
     top0 = hi.copy()
     top0[-1] = 0.0
     with np.errstate(all="ignore"):
-        f0, box = task.taylor(at0, top0), task.taylor(from0, hi)
+        f0, box = task.taylor(at0, top0), task.taylor(from0, hi, True)
     return np.min([jet.taylor_upper(a, b, lo[-1], hi[-1]) for a, b in zip(f0, box)], axis=0)
 
 

@@ -76,8 +76,9 @@ def enclosure(problem: Problem, design, model: int, form: str, sigma: float, wha
     """(lo, hi, grad) -> what(loop, ev): the loop of ``model`` over the boxes, in the interval backend.
 
     grad: True (a :class:`~qftopt.verify.interval.Dual` with derivatives in every coordinate: returns the pair
-    (over the boxes, at their centres)), False (values only) or "jet" (a :class:`~qftopt.verify.jet.Jet`: value and
-    two derivatives in t). With derivatives, every sum factor of the loop (a polynomial of the plant, 1 + L) takes
+    (over the boxes, at their centres)), False (values only), "jet" (a :class:`~qftopt.verify.jet.Jet`: value and
+    two derivatives in t) or "tight jet" (the same, each coefficient in its mean-value form over the parameters:
+    :func:`_tightened_jets`). With derivatives, every sum factor of the loop (a polynomial of the plant, 1 + L) takes
     the mean-value form about the centre, intersected with its natural enclosure: a parameter that appears in
     several of its terms (the pump's C and m in its cubic, whose terms cancel at the hydraulic resonance) widens
     it only to second order. The centre's run goes first and records the factors in the order they are made.
@@ -103,8 +104,10 @@ def enclosure(problem: Problem, design, model: int, form: str, sigma: float, wha
         return parts[0] if len(variants) == 1 else tuple(f for part in parts for f in part)
 
     def run(lo, hi, grad):
+        if grad == "tight jet" and lo.shape[0] > 1:
+            return join([_tightened_jets(lambda xs, v=v: once(xs, v, None), lo, hi) for v in variants])
         if grad is not True:
-            xs = jet.variables(lo, hi) if grad == "jet" else iv.variables(lo, hi, False)
+            xs = jet.variables(lo, hi) if grad in ("jet", "tight jet") else iv.variables(lo, hi, False)
             return join([once(xs, v, None) for v in variants])
         c = 0.5 * (lo + hi)
         r = np.maximum(_up(hi - c), _up(c - lo))
@@ -117,6 +120,20 @@ def enclosure(problem: Problem, design, model: int, form: str, sigma: float, wha
         return join(box), join(mid)
 
     return run
+
+
+def _tightened_jets(once: Callable, lo: np.ndarray, hi: np.ndarray):
+    """once(jet variables) -> Jet or tuple of Jets, with each coefficient in the mean-value form about the centre of
+    the parameters (:func:`qftopt.verify.jet.tighten`): f''(0, P) then widens with the square of P's width, where the
+    natural enclosure widens linearly (the Taylor form needs its sign over P)."""
+    c = 0.5 * (lo + hi)
+    r = np.maximum(_up(hi[:-1] - c[:-1]), _up(c[:-1] - lo[:-1]))
+    c_lo, c_hi = c.copy(), c.copy()
+    c_lo[-1], c_hi[-1] = lo[-1], hi[-1]
+    box, mid = once(jet.dual_variables(lo, hi)), once(jet.variables(c_lo, c_hi))
+    if isinstance(box, tuple):
+        return tuple(jet.tighten(b, m, r) for b, m in zip(box, mid))
+    return jet.tighten(box, mid, r)
 
 
 class _Trace:
@@ -272,7 +289,7 @@ def build(problem: Problem, design, key: Key, methods: Methods = ALL) -> bnb.Tas
     enclose = enclosure(problem, design, key.model, key.form, 0.0, what, dist, variants=methods.variants,
                         tighten=methods.tighten)
     vanishing = methods.taylor and edges[0] == 0 and _vanishing(names, violated, unit)
-    taylor = (lambda lo, hi: enclose(lo, hi, "jet")) if vanishing else None
+    taylor = (lambda lo, hi, tight=False: enclose(lo, hi, "tight jet" if tight else "jet")) if vanishing else None
     task = bnb.Task(key.model, key.form, spacing, unit, *_boxes(names, edges), None, enclose, "bound", thr, violated,
                     methods.reduce, taylor)
     return _with_volume(task)

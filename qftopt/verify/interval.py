@@ -228,6 +228,9 @@ class Dual:
     def __rtruediv__(self, o):
         return Dual.lift(o) / self
 
+    def recip(self) -> Dual:
+        return Dual.lift(1.0) / self
+
     def abs2(self) -> Dual:
         """|f|^2, a real Dual: d|f|^2 = 2 Re(conj(f) df)."""
         if self._abs2 is None:

@@ -59,7 +59,8 @@ def _prod(factors) -> Dual | None:
 def _nonzero(factors) -> bool:
     """Every factor's enclosure excludes 0 in every box (so that a sum may be divided by a product of them)."""
     for f in factors:
-        re, im = f.v.re, f.v.im
+        v = f.v.v if isinstance(f.v, Dual) else f.v  # a DJet's coefficients are Duals
+        re, im = v.re, v.im
         away = (re[0] > 0) | (re[1] < 0)
         if im is not None:
             away = away | (im[0] > 0) | (im[1] < 0)
