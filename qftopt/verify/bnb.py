@@ -33,6 +33,7 @@ import numpy as np
 
 from . import forms, jet
 from . import interval as iv
+from .interval import INF
 
 TOLERANCE = 1e-9  # = verify.TOLERANCE (not imported: verify pulls in scipy.optimize)
 BATCH = 4096  # boxes per vectorised enclosure (fewer calls of NumPy: 8.3 s -> 5.3 s on ex2's margins, same boxes)
@@ -68,7 +69,8 @@ class Task:
     threshold: float = 0.0
     violated: Callable | None = None
     reduce: bool = True  # reduce boxes to faces where monotone
-    taylor: Callable | None = None  # (lo, hi, tight) -> Jets of the forms: the Taylor form at t = 0 (see jet)
+    taylor: Callable | None = None  # (lo, hi, tight, part) -> Jets of the forms: the Taylor form at t = 0 (see jet)
+    parts: int = 1  # variants of the loop that ``enclose(lo, hi, True, k)`` evaluates one at a time (see _by_variant)
 
 
 @dataclass
@@ -136,9 +138,12 @@ def run(task: Task, budget: float, max_boxes: float = np.inf, progress: Callable
                 left = _concat(queue, lo, hi, vol)
                 return Result(boxes, c[:, j], float(e[j]), float(w[j]), *left, reduced=reduced)
         r = np.maximum(iv._up(hi - c), iv._up(c - lo))
-        with np.errstate(all="ignore"):
-            box, mid = task.enclose(lo, hi, True)
         if task.test == "bound":
+            box, mid, left = _by_variant(task, lo, hi, r)
+            if not np.all(left):  # proved: only the boxes left go on
+                lo, hi, vol, e, r = lo[:, left], hi[:, left], vol[left], e[left], r[:, left]
+                if not lo.shape[1]:
+                    continue
             hints = [b for b in box if isinstance(b, forms.Hint) and b.g is not None]
             box, mid = [b for b in box if not isinstance(b, forms.Hint)], [m for m in mid if not isinstance(m, forms.Hint)]
             upper = np.stack([forms.mean_value_upper(b, m, r) for b, m in zip(box, mid)])
@@ -149,6 +154,8 @@ def run(task: Task, budget: float, max_boxes: float = np.inf, progress: Callable
                 if np.any(near):
                     done[near] = _taylor(task, lo[:, near], hi[:, near]) <= task.threshold
         else:
+            with np.errstate(all="ignore"):
+                box, mid = task.enclose(lo, hi, True)
             rect = forms.mean_value_complex(box, mid, r)
             im = (np.zeros_like(c[0]), np.zeros_like(c[0])) if rect.im is None else rect.im
             done = (rect.re[0] > 0) | (rect.re[1] < 0) | (im[0] > 0) | (im[1] < 0)
@@ -180,17 +187,92 @@ def run(task: Task, budget: float, max_boxes: float = np.inf, progress: Callable
     return Result(boxes, None, -np.inf, np.nan, *left, reduced=reduced)
 
 
+def _by_variant(task: Task, lo: np.ndarray, hi: np.ndarray, r: np.ndarray) -> tuple[list, list, np.ndarray]:
+    """The forms (over the boxes and at their centres) of the boxes that no form proves, and the mask of those (B,).
+
+    The variants of the loop (``task.parts``) are evaluated one at a time, the last first, each on the boxes that the
+    ones before did not prove: the boxes proved and the forms of the others are those of one evaluation of every
+    variant, at the cost of fewer boxes (a box proved needs no second variant; about half of a batch is proved).
+    """
+    n = lo.shape[1]
+    left = np.ones(n, dtype=bool)
+    got = []
+    for k in reversed(range(task.parts)):
+        cols = np.flatnonzero(left)
+        with np.errstate(all="ignore"):
+            box, mid = task.enclose(lo[:, cols], hi[:, cols], True, k if task.parts > 1 else None)
+        bounds = [forms.mean_value_upper(b, m, r[:, cols]) for b, m in zip(box, mid) if not isinstance(b, forms.Hint)]
+        if bounds:
+            left[cols[np.min(bounds, axis=0) <= task.threshold]] = False
+        got.append((cols, box, mid))
+        if not np.any(left):
+            return [], [], left
+    final = np.flatnonzero(left)
+    box, mid = [], []
+    for cols, b, m in reversed(got):  # the variants in their order
+        pos = np.searchsorted(cols, final)
+        box += [_take(x, pos, cols.size) for x in b]
+        mid += [_take(x, pos, cols.size) for x in m]
+    return box, mid, left
+
+
+def _take(d, pos: np.ndarray, m: int):
+    """The columns ``pos`` of a form (a Dual or one of its subclasses) over ``m`` boxes; broadcast parts stay."""
+    if d.v is None:
+        return d
+
+    def arr(x):
+        return x[..., pos] if isinstance(x, np.ndarray) and x.ndim and x.shape[-1] == m and m != pos.size else x
+
+    def ci(z):
+        if z is None:
+            return None
+        return iv.CI((arr(z.re[0]), arr(z.re[1])), None if z.im is None else (arr(z.im[0]), arr(z.im[1])))
+
+    return type(d)(ci(d.v), ci(d.g))
+
+
 def _taylor(task: Task, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The Taylor form's upper bound over each box, (B,): f(0, P), f'(0, P) and f''([0, t_hi] x P) (see jet), the
-    last in its mean-value form over the parameters (its sign over P is what proves a vanishing margin: the natural
-    enclosure of f'' widens linearly with P's width, the mean-value form with its square)."""
+    """The Taylor form's upper bound over each box, (B,): f(0, P), f'(0, P) and f''([0, t_hi] x P) (see jet), each
+    in its mean-value form over the parameters (the sign of f'' over P is what proves a vanishing margin: its natural
+    enclosure widens linearly with P's width, the mean-value form with its square).
+
+    One evaluation per variant of the loop covers t = 0 and [0, t_hi] (the columns side by side: a call costs about
+    the same for few boxes as for twice as few), the last variant first, the others on the boxes it did not prove.
+    """
+    n = lo.shape[1]
     at0, from0 = lo.copy(), lo.copy()
     at0[-1] = from0[-1] = 0.0
     top0 = hi.copy()
     top0[-1] = 0.0
-    with np.errstate(all="ignore"):
-        f0, box = task.taylor(at0, top0), task.taylor(from0, hi, True)
-    return np.min([jet.taylor_upper(a, b, lo[-1], hi[-1]) for a, b in zip(f0, box)], axis=0)
+    bound = np.full(n, INF)
+    left = np.ones(n, dtype=bool)
+    for k in reversed(range(task.parts)):
+        cols = np.flatnonzero(left)
+        m = cols.size
+        both = np.concatenate([at0[:, cols], from0[:, cols]], axis=1), np.concatenate([top0[:, cols], hi[:, cols]], axis=1)
+        with np.errstate(all="ignore"):
+            jets = task.taylor(*both, True, k if task.parts > 1 else None)
+        b = np.min([jet.taylor_upper(_columns(j, slice(0, m), 2 * m), _columns(j, slice(m, None), 2 * m), lo[-1, cols],
+                                     hi[-1, cols]) for j in jets], axis=0)
+        bound[cols] = np.minimum(bound[cols], b)
+        left[cols[b <= task.threshold]] = False
+        if not np.any(left):
+            break
+    return bound
+
+
+def _columns(j: jet.Jet, cols: slice, m: int) -> jet.Jet:
+    """The columns ``cols`` of a Jet over ``m`` boxes (broadcast coefficients stay)."""
+    def arr(x):
+        return x[..., cols] if isinstance(x, np.ndarray) and x.ndim and x.shape[-1] == m else x
+
+    def ci(z):
+        if z is None:
+            return None
+        return iv.CI((arr(z.re[0]), arr(z.re[1])), None if z.im is None else (arr(z.im[0]), arr(z.im[1])))
+
+    return jet.Jet(ci(j.v), ci(j.d1), ci(j.d2))
 
 
 def _smear(box: list, upper: np.ndarray, r: np.ndarray, hints: list) -> np.ndarray:

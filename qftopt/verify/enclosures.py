@@ -73,7 +73,7 @@ def free(problem: Problem, model: int) -> list:
 def enclosure(problem: Problem, design, model: int, form: str, sigma: float, what: Callable,
               disturbance: bool = False, cancel: bool = True, variants: tuple = (None,),
               tighten: bool = True) -> Callable:
-    """(lo, hi, grad) -> what(loop, ev): the loop of ``model`` over the boxes, in the interval backend.
+    """(lo, hi, grad, part=None) -> what(loop, ev): the loop of ``model`` over the boxes, in the interval backend.
 
     grad: True (a :class:`~qftopt.verify.interval.Dual` with derivatives in every coordinate: returns the pair
     (over the boxes, at their centres)), False (values only), "jet" (a :class:`~qftopt.verify.jet.Jet`: value and
@@ -83,10 +83,12 @@ def enclosure(problem: Problem, design, model: int, form: str, sigma: float, wha
     several of its terms (the pump's C and m in its cubic, whose terms cancel at the hydraulic resonance) widens
     it only to second order. The centre's run goes first and records the factors in the order they are made.
     variants: the ``normalize`` modes of :class:`~qftopt.verify.laurent.Context` to evaluate the loop with; with more
-    than one, ``what`` returns a tuple of forms and the tuples are joined (the same forms, once per variant).
+    than one, ``what`` returns a tuple of forms and the tuples are joined (the same forms, once per variant);
+    ``part``: the index of the one variant to evaluate (None: all).
     """
     m = problem.plants[model]
     names = free(problem, model)
+    every = variants
 
     def once(xs, normalize, hook):
         ctx = lr.Context(xs[-1], cancel, normalize, hook)
@@ -101,9 +103,10 @@ def enclosure(problem: Problem, design, model: int, form: str, sigma: float, wha
         return what(loop, ev)
 
     def join(parts):
-        return parts[0] if len(variants) == 1 else tuple(f for part in parts for f in part)
+        return parts[0] if len(parts) == 1 else tuple(f for part in parts for f in part)
 
-    def run(lo, hi, grad):
+    def run(lo, hi, grad, part=None):
+        variants = every if part is None else (every[part],)
         if grad == "tight jet" and lo.shape[0] > 1:
             return join([_tightened_jets(lambda xs, v=v: once(xs, v, None), lo, hi) for v in variants])
         if grad is not True:
@@ -289,9 +292,10 @@ def build(problem: Problem, design, key: Key, methods: Methods = ALL) -> bnb.Tas
     enclose = enclosure(problem, design, key.model, key.form, 0.0, what, dist, variants=methods.variants,
                         tighten=methods.tighten)
     vanishing = methods.taylor and edges[0] == 0 and _vanishing(names, violated, unit)
-    taylor = (lambda lo, hi, tight=False: enclose(lo, hi, "tight jet" if tight else "jet")) if vanishing else None
+    taylor = (lambda lo, hi, tight=False, part=None: enclose(lo, hi, "tight jet" if tight else "jet", part)) \
+        if vanishing else None
     task = bnb.Task(key.model, key.form, spacing, unit, *_boxes(names, edges), None, enclose, "bound", thr, violated,
-                    methods.reduce, taylor)
+                    methods.reduce, taylor, len(methods.variants))
     return _with_volume(task)
 
 
