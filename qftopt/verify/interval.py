@@ -70,8 +70,10 @@ def _point(a) -> bool:
 
 
 def _nan_wide(lo, hi):
-    """nan bounds (0 * inf) widen to the whole line; one reduction finds out whether there are any."""
-    if np.isnan(np.min(lo)) or np.isnan(np.max(hi)):
+    """nan bounds (0 * inf) widen to the whole line; one reduction finds out whether there are any (the arrays' own
+    methods: a third of the cost of np.min's dispatch on a batch)."""
+    arrays = isinstance(lo, np.ndarray) and isinstance(hi, np.ndarray)
+    if (np.isnan(lo.min()) or np.isnan(hi.max())) if arrays else (np.isnan(np.min(lo)) or np.isnan(np.max(hi))):
         return np.where(np.isnan(lo), -INF, lo), np.where(np.isnan(hi), INF, hi)
     return lo, hi
 
