@@ -4,6 +4,13 @@ A model's plant set is the grid over only the parameters its expressions use
 (``parameter_points`` values each), plus its nominal point as the first row.
 The family is the union over models. Rows are plants; every array here has
 the plant on axis 0.
+
+Frequency responses of a rational model come from its coefficients (:meth:`PlantFamily.polynomials`, the
+expression tree on the Rational backend): at s = jw a real polynomial splits into its even and odd parts,
+p(jw) = E(-w^2) + jw O(-w^2), two real Horner recurrences in w^2, a third of the tree's complex arithmetic. The
+rounding of Horner's rule is bounded by 2 n eps sum |a_k| w^k / |p(jw)| (Higham, Accuracy and Stability of
+Numerical Algorithms, 2nd ed., sec. 5.1); where that bound exceeds HORNER_RTOL (a lightly damped factor
+typed as a power, expanded; an overflow) the rows are evaluated from the tree, as a model with a delay always is.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ from ..problem.model import Problem
 from ..problem.poly import NotRational, Rational, padd, pmul, rational_exp, scaled_roots, to_descending
 
 RESPONSE_ROWS = 64  # plants per block of a frequency-response evaluation
+HORNER_RTOL = 1e-10  # relative rounding bound above which a response is taken from the expression tree
 
 
 @dataclass(frozen=True)
@@ -71,9 +79,9 @@ class PlantFamily:
         which : "tf" for P, "disturbance" for Pd.
         rows : subset of rows (all by default).
         """
-        w = np.atleast_1d(np.asarray(w, dtype=float))
+        w = np.atleast_1d(np.asarray(w, dtype=float))[None, :]
         rows = np.arange(self.size) if rows is None else np.asarray(rows)
-        out = np.empty((rows.size, w.size), dtype=complex)
+        out = np.empty((rows.size, w.shape[1]), dtype=complex)
         for k, model in enumerate(self.problem.plants):
             sel = np.nonzero(self.model[rows] == k)[0]
             if sel.size == 0:
@@ -81,14 +89,30 @@ class PlantFamily:
             e = model.tf if which == "tf" else model.disturbance
             if e is None:
                 raise ValueError(f"plant {model.name} has no disturbance path")
-            # blocks of rows keep the expression's temporaries in cache (3x faster on 1948 x 4000, a tenth the memory)
+            try:
+                num, den = _coefficients(e, self.env(rows[sel], column=False))
+                fast = horner_bound(num) + horner_bound(den) <= HORNER_RTOL
+            except NotRational:
+                fast = np.zeros(sel.size, dtype=bool)
+            # blocks of rows keep the temporaries in cache (3x faster on 1948 x 4000, a tenth the memory)
             for b in range(0, sel.size, RESPONSE_ROWS):
-                part = sel[b : b + RESPONSE_ROWS]
-                out[part] = ex.freqresp(e, w[None, :], self.env(rows[part]))
+                part = slice(b, b + RESPONSE_ROWS)
+                for horner in (True, False):
+                    mask = fast[part] == horner
+                    if not mask.any():
+                        continue
+                    at = sel[part][mask]
+                    if horner:
+                        with np.errstate(all="ignore"):
+                            out[at] = _on_axis(num[part][mask], w) / _on_axis(den[part][mask], w)
+                    else:
+                        out[at] = ex.freqresp(e, w, self.env(rows[at]))
         return out
 
-    def polynomials(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def polynomials(self, rows: np.ndarray | None = None, which: str = "tf") -> tuple[np.ndarray, np.ndarray]:
         """Numerator and denominator coefficients (descending) for each row, zero-padded to a common length.
+
+        ``which``: "tf" for P, "disturbance" for Pd.
 
         Raises
         ------
@@ -101,9 +125,10 @@ class PlantFamily:
             sel = np.nonzero(self.model[rows] == k)[0]
             if sel.size == 0:
                 continue
-            r = Rational.lift(ex.evaluate(model.tf, Rational.s(), self.env(rows[sel], column=False), exp=rational_exp))
-            nums.append(np.broadcast_to(r.num, (sel.size, r.num.shape[-1])))
-            dens.append(np.broadcast_to(r.den, (sel.size, r.den.shape[-1])))
+            e = model.tf if which == "tf" else model.disturbance
+            num, den = _coefficients(e, self.env(rows[sel], column=False))
+            nums.append(num)
+            dens.append(den)
             order.append(sel)
         width_n = max(a.shape[1] for a in nums)
         width_d = max(a.shape[1] for a in dens)
@@ -113,6 +138,56 @@ class PlantFamily:
             num[sel, : a.shape[1]] = a
             den[sel, : b.shape[1]] = b
         return to_descending(num), to_descending(den)
+
+
+def _coefficients(e: ex.Expr, env: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Ascending numerator and denominator coefficients of ``e`` at the points of ``env`` (arrays (n,)), each
+    (n, degree + 1).
+
+    Raises
+    ------
+    NotRational
+        If ``e`` has a pure delay or a non-integer power of s.
+    """
+    n = max((np.size(v) for v in env.values()), default=1)
+    r = Rational.lift(ex.evaluate(e, Rational.s(), env, exp=rational_exp))
+    return (np.array(np.broadcast_to(r.num, (n, r.num.shape[-1]))),
+            np.array(np.broadcast_to(r.den, (n, r.den.shape[-1]))))
+
+
+def _on_axis(a: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """p(jw) of the ascending rows ``a`` (n, k) at ``w`` ((1, m) or (n, 1)), complex (n, m)."""
+    even, odd = a[:, 0::2].copy(), a[:, 1::2].copy()
+    even[:, 1::2] *= -1  # (jw)^(2i) = (-w^2)^i and (jw)^(2i+1) = jw (-w^2)^i
+    odd[:, 1::2] *= -1
+    x = w * w
+    shape = np.broadcast_shapes((a.shape[0], 1), w.shape)
+    parts = []
+    for c in (even, odd):  # contiguous real arrays: in-place steps on p.real's strided view run at half the speed
+        acc = np.full(shape, c[:, -1:]) if c.shape[1] else np.zeros(shape)
+        for i in range(c.shape[1] - 2, -1, -1):
+            acc *= x
+            acc += c[:, i : i + 1]
+        parts.append(acc)
+    p = np.empty(shape, dtype=complex)
+    p.real, p.imag = parts[0], parts[1] * w
+    return p
+
+
+def horner_bound(a: np.ndarray) -> np.ndarray:
+    """(n,): a bound on the relative rounding error of :func:`_on_axis` for the ascending rows ``a`` (n, k) at any
+    w >= 0; inf where a root lies on the imaginary axis.
+
+    Horner's error is at most 2 k eps S(w) / |p(jw)|, S(w) = sum |a_k| w^k (module docstring). With the roots r_i,
+    S(w) <= |a_n| prod (w + |r_i|) and |p(jw)| = |a_n| prod |jw - r_i|, and each factor (w + |r|) / |jw - r| is at most
+    sqrt(2) for a real root and at most 1 + 2 |r| / |Re r| otherwise (w <= |jw - r| + |r| and |jw - r| >= |Re r|).
+    """
+    r = scaled_roots(to_descending(a))
+    mag = np.abs(r)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = np.where(r.imag == 0, np.where(mag == 0, 1.0, np.sqrt(2.0)), 1 + 2 * mag / np.abs(r.real))
+    factor = np.where(np.isnan(r), 1.0, factor)
+    return 2 * a.shape[1] * np.finfo(float).eps * np.prod(factor, axis=1)
 
 
 def build(problem: Problem, points: int | None = None) -> PlantFamily:

@@ -6,8 +6,9 @@ parameter value between grid points. For each spec and each plant model, bounded
 model uses and log frequency, inside the parameter box and the spec's band (within the range of the
 frequency grid). The searches start from every local maximum of the model's excess over the grid
 (:mod:`qftopt.verify.starts`: neighbourhoods of the box x regions of frequency), from the local maxima on
-each face of the box and at each band edge (searched on that face), and from the best few of a seeded,
-scrambled Sobol set of interior plants, screened on the frequency grid first. Every candidate is evaluated
+each face of the box and at each band edge (searched on that face), and from the best few of a seeded
+Latin hypercube of interior plants (McKay, Beckman and Conover, Technometrics 21, 1979), screened on the frequency
+grid first. Every candidate is evaluated
 through the problem's expression trees and :mod:`qftopt.qft.specs`, the code that evaluates the grid
 (:func:`scan`): no formula is typed twice.
 
@@ -23,7 +24,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import qmc
 
 from ..problem import expr as ex
 from ..problem.model import Parameter, Problem, Spec
@@ -36,8 +36,8 @@ from .ascent import ascend
 
 MAX_STARTS = 24  # searches per spec and model from the local maxima of the grid, the largest first
 FACE_STARTS = 2  # searches per spec, model and face (of the box, or a band edge) from its local maxima
-SOBOL_LOG2 = 3  # 2**3 interior plants per model: each parameter's range has one of them in each eighth
-SOBOL_STARTS = 2  # searches per spec and model from the best of them
+INTERIOR = 8  # interior plants per model: each parameter's range has one of them in each eighth
+INTERIOR_STARTS = 2  # searches per spec and model from the best of them
 SEED = 0
 HUGE = 1e300  # finite stand-in for an infinite excess, so that the search's arithmetic stays finite
 
@@ -93,6 +93,7 @@ def pair_loop(family: PlantFamily, responses: Responses, w: np.ndarray, with_dis
     """The loop of pairs, plant i of ``family`` at frequency ``w[i]``; every array of shape (n,)."""
     P = np.empty(w.size, complex)
     Pd = np.empty(w.size, complex) if with_disturbance else None
+    # from the trees: at a few hundred points a call, forming coefficients and their roots would cost more
     for k, model in enumerate(family.problem.plants):
         sel = np.nonzero(family.model == k)[0]
         if sel.size:
@@ -193,7 +194,7 @@ class BoxSearch:
     Attributes
     ----------
     maxima : per spec, the distinct end points of its local searches, worst first.
-    plants : the distinct plants among the end points, and the Sobol plants: the plants whose closed-loop
+    plants : the distinct plants among the end points, and the interior plants: the plants whose closed-loop
         poles the certificate takes in addition to the grid's.
     searches : the number of local searches.
     seconds : wall time.
@@ -217,14 +218,13 @@ def search(problem: Problem, responses: Responses, family: PlantFamily, grid: Sc
     family, grid : the grid plants and :func:`scan` of them (on an increasing frequency grid, rad/s).
     extra : per spec, one more start (e.g. the grid's worst point refined in frequency), or None.
 
-    Deterministic: the Sobol set is seeded (SEED) and the searches run in a fixed order.
+    Deterministic: the interior plants are seeded (SEED) and the searches run in a fixed order.
     """
     t0 = time.perf_counter()
     w = grid.w
     boxes = [_Box.of(problem, m) for m in range(len(problem.plants))]
-    sobol = join(problem, [b.family(problem, qmc.Sobol(b.dim, scramble=True, seed=SEED).random_base2(SOBOL_LOG2))
-                            for b in boxes if b.dim])
-    s_grid = scan(problem, sobol, responses, w)
+    interior = join(problem, [b.family(problem, latin_hypercube(b.dim, INTERIOR, SEED)) for b in boxes if b.dim])
+    s_grid = scan(problem, interior, responses, w)
     s_max, s_arg = s_grid.row_max, s_grid.row_arg
     maxima, ends, left = [], [], 0
     near = _neighbours(problem, boxes, family)
@@ -234,7 +234,7 @@ def search(problem: Problem, responses: Responses, family: PlantFamily, grid: Sc
         for b in boxes if lo <= hi else ():
             starts, skipped = _local_starts(b, near[b.model], grid, k, spec, lo, hi)
             left += skipped
-            starts.append((_grid_starts(b, sobol, w, s_max[k], s_arg[k], SOBOL_STARTS), None))
+            starts.append((_grid_starts(b, interior, w, s_max[k], s_arg[k], INTERIOR_STARTS), None))
             if k < len(extra) and extra[k] is not None and extra[k].model == b.model:
                 z = np.append(b.coords(extra[k].parameters, 1)[0], np.log(extra[k].frequency))
                 starts.append((z[None], None))
@@ -242,7 +242,7 @@ def search(problem: Problem, responses: Responses, family: PlantFamily, grid: Sc
         ends += found
         maxima.append(_distinct(found))
     searches, ends = len(ends), _distinct(ends, frequency=False)
-    plants = join(problem, [family_of(problem, ends), sobol])
+    plants = join(problem, [family_of(problem, ends), interior])
     return BoxSearch(maxima, plants, searches, time.perf_counter() - t0, left)
 
 
@@ -287,6 +287,14 @@ def climb(problem: Problem, responses: Responses, k: int, model: int, parameters
         start = _excess_at(problem, spec, b, responses, z0[None], lo, hi, clip=False)[0]
     (top,) = _searches(problem, spec, b, responses, [(z0[None], None)], lo, hi)
     return float(start), top
+
+
+def latin_hypercube(dim: int, n: int, seed: int) -> np.ndarray:
+    """(n, dim) points of the unit cube, one in each of the n equal slices of every coordinate, at a uniform place
+    inside it; the slices are matched across coordinates by independent random permutations (seeded)."""
+    rng = np.random.default_rng(seed)
+    return np.column_stack([(rng.permutation(n) + rng.uniform(size=n)) / n for _ in range(dim)]) if dim \
+        else np.zeros((n, 0))
 
 
 def join(problem: Problem, parts: Sequence[PlantFamily]) -> PlantFamily:

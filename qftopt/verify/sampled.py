@@ -14,7 +14,6 @@ import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from ..lti.design import Design
 from ..lti.tf import TF
@@ -24,6 +23,7 @@ from ..qft import dense
 from ..qft import family as fam
 from . import boxsearch as bx
 from . import sampledloop, timedomain
+from .ascent import ascend
 
 CHUNK = 256  # plants per block of the pole computation
 TOLERANCE = 1e-9  # relative (magnitude specs) or dB (tracking); absorbs round-off where |T| = bounds = 1 at DC
@@ -31,6 +31,7 @@ HF_TOLERANCE = 1e-6  # relative, on max_hf_gain: the NLP holds that linear const
 # tolerance (1e-7 in log units) with no margin, and a design at the bound is at it to that tolerance
 RESOLVE = 5.0  # a closed-loop pole with |Re p| < RESOLVE * (grid spacing at Im p) is a resonance to search
 MAX_WINDOWS = 400  # at most this many resonance windows (the least damped first)
+WINDOW_SAMPLES = 41  # frequencies per resonance window before its search
 
 
 @dataclass
@@ -224,53 +225,55 @@ def _at(problem: Problem, p: bx.BoxPoint) -> dict:
 def _grid_worst(spec, family, design, w, row_max, row_arg, windows) -> bx.BoxPoint:
     """The worst point of the grid plants, refined in frequency.
 
-    The worst grid pair, then a bounded search around the three worst plants and in the resonance windows
-    (peaks narrower than the grid, in plants not worst on the grid).
+    The worst grid pair, then local searches in frequency (:func:`qftopt.verify.ascent.ascend`, all at once) between
+    the grid neighbours of the three worst plants' worst frequencies, and in the resonance windows (peaks narrower
+    than the grid, in plants not worst on the grid) whose 41 samples beat the grid's worst.
     """
     row = int(np.argmax(row_max))
     excess, wk = float(row_max[row]), float(w[row_arg[row]])
-    if np.isfinite(excess):
-        for r in np.argsort(row_max)[-3:]:
-            e2, w2 = _refine(spec, family, design, w, int(r))
-            if e2 > excess:
-                excess, row, wk = e2, int(r), w2
-        for r, lo, hi in windows:
-            e2, w2 = _refine_window(spec, family, design, r, lo, hi, excess)
-            if e2 > excess:
-                excess, row, wk = e2, r, w2
+    if not np.isfinite(excess):
+        return bx.BoxPoint(int(family.model[row]), family.parameters_of(row), wk, excess)
+    starts = []  # (row, start, lower end, upper end) in rad/s
+    for r in np.argsort(row_max)[-3:]:
+        v = spec_values(spec, family, design, w, np.array([r]))[0]
+        j = int(np.argmax(v))
+        starts.append((int(r), w[j], w[max(j - 1, 0)], w[min(j + 1, w.size - 1)]))
+    if windows:
+        local = np.array([np.linspace(lo, hi, WINDOW_SAMPLES) for _, lo, hi in windows])
+        rows = np.array([r for r, _, _ in windows])
+        v = _pair_excess(spec, family, design, np.repeat(rows, WINDOW_SAMPLES), local.ravel()).reshape(local.shape)
+        j = np.argmax(v, axis=1)
+        i = np.arange(rows.size)
+        top, beats = v[i, j], np.isfinite(v[i, j]) & (v[i, j] > excess)
+        for k in np.nonzero(beats)[0]:
+            starts.append((int(rows[k]), local[k, j[k]], local[k, max(j[k] - 1, 0)],
+                           local[k, min(j[k] + 1, WINDOW_SAMPLES - 1)]))
+        if beats.any():
+            k = int(np.argmax(np.where(beats, top, -np.inf)))
+            excess, row, wk = float(top[k]), int(rows[k]), float(local[k, j[k]])
+    # the plant's row rides along as a held coordinate, so that the lockstep ascent's calls know it
+    rows, z0, lo, hi = (np.array(c, dtype=float) for c in zip(*starts))
+    z0, lo, hi = (np.column_stack([rows, np.log(c)]) for c in (z0, lo, hi))
+    with np.errstate(all="ignore"):
+        z, value = ascend(lambda z: _finite(_pair_excess(spec, family, design, np.rint(z[:, 0]).astype(int),
+                                                         np.exp(z[:, 1]))), z0, lo, hi)
+    k = int(np.argmax(value))
+    if value[k] > excess:
+        excess, row, wk = float(value[k]), int(rows[k]), float(np.clip(np.exp(z[k, 1]), np.exp(lo[k, 1]),
+                                                                           np.exp(hi[k, 1])))
     return bx.BoxPoint(int(family.model[row]), family.parameters_of(row), wk, excess)
 
 
-def _finite(v: float) -> float:
-    """Clamp -inf (outside the spec's band) and nan so that the bounded search's arithmetic stays finite."""
-    return float(np.clip(np.nan_to_num(v, nan=1e300), -1e300, 1e300))
+def _pair_excess(spec, family: fam.PlantFamily, design, rows: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The excess of plant ``rows[i]`` of ``family`` at ``w[i]`` (rad/s), shape (n,)."""
+    sub = bx.points_family(family.problem, family.model[rows], {k: v[rows] for k, v in family.values.items()})
+    loop = bx.pair_loop(sub, bx.Responses.of(design, family.problem), w, spec.kind == "disturbance")
+    return bx.excess(spec, loop, w, family.problem.constants)
 
 
-def _refine(spec, family, design, w, row) -> tuple[float, float]:
-    """Maximise the excess of one plant between the grid neighbours of its worst grid frequency."""
-    v = spec_values(spec, family, design, w, np.array([row]))[0]
-    j = int(np.argmax(v))
-    lo, hi = np.log(w[max(j - 1, 0)]), np.log(w[min(j + 1, w.size - 1)])
-    if hi <= lo:
-        return float(v[j]), float(w[j])
-    fun = lambda lw: -_finite(spec_values(spec, family, design, np.array([np.exp(lw)]), np.array([row]))[0, 0])
-    res = minimize_scalar(fun, bounds=(lo, hi), method="bounded", options={"xatol": 1e-7})
-    if -res.fun > v[j]:
-        return float(-res.fun), float(np.exp(res.x))
-    return float(v[j]), float(w[j])
-
-
-def _refine_window(spec, family, design, row: int, lo: float, hi: float, beat: float) -> tuple[float, float]:
-    """Maximise the excess of one plant on [lo, hi] rad/s: 41 samples, then a bounded search if it beats ``beat``."""
-    local = np.linspace(lo, hi, 41)
-    v = spec_values(spec, family, design, local, np.array([row]))[0]
-    j = int(np.argmax(v))
-    if not v[j] > beat or not np.isfinite(v[j]):
-        return float(v[j]), float(local[j])
-    a, b = local[max(j - 1, 0)], local[min(j + 1, local.size - 1)]
-    fun = lambda x: -_finite(spec_values(spec, family, design, np.array([x]), np.array([row]))[0, 0])
-    res = minimize_scalar(fun, bounds=(a, b), method="bounded", options={"xatol": 1e-9 * b})
-    return (float(-res.fun), float(res.x)) if -res.fun > v[j] else (float(v[j]), float(local[j]))
+def _finite(v: np.ndarray) -> np.ndarray:
+    """Clamp -inf (outside the spec's band) and nan so that the search's arithmetic stays finite."""
+    return np.clip(np.nan_to_num(v, nan=1e300), -1e300, 1e300)
 
 
 def _resonances(poles: np.ndarray, rows: np.ndarray, w: np.ndarray) -> list[tuple[float, int, float, float]]:

@@ -19,7 +19,6 @@ from inside the box need not reach the face.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..problem.model import Problem
 from ..qft.specs import applies
@@ -27,6 +26,7 @@ from ..qft.specs import applies
 REGION_DECADES = 0.25  # width of a frequency region
 NEIGHBOUR = 1.5  # grid spacings: the plants within this distance of a plant are its neighbours (axes and diagonals)
 BLOCK = 1 << 22  # ranks gathered per block of the neighbour test (16 MB of temporaries)
+BRUTE = 4096  # up to this many points, distances are taken all pairs in NumPy: scipy.spatial's import costs more
 
 
 def regions(problem: Problem, w: np.ndarray) -> np.ndarray:
@@ -50,8 +50,16 @@ def spacing(u: np.ndarray) -> float:
     """The grid spacing of the points ``u`` (n, d): the median distance of a point to its nearest other point."""
     if u.shape[0] < 2 or u.shape[1] == 0:
         return 0.0
-    d, _ = cKDTree(u).query(u, k=2)
-    return float(np.median(d[:, 1]))
+    if u.shape[0] > BRUTE:
+        from scipy.spatial import cKDTree
+
+        d, _ = cKDTree(u).query(u, k=2)
+        return float(np.median(d[:, 1]))
+    nearest = np.empty(u.shape[0])
+    for a, d2 in _distances(u):
+        d2[np.arange(d2.shape[0]), a + np.arange(d2.shape[0])] = np.inf
+        nearest[a : a + d2.shape[0]] = d2.min(axis=1)
+    return float(np.median(np.sqrt(nearest)))
 
 
 def neighbours(u: np.ndarray, radius: float) -> np.ndarray:
@@ -59,9 +67,26 @@ def neighbours(u: np.ndarray, radius: float) -> np.ndarray:
     n = u.shape[0]
     if u.shape[1] == 0 or n < 2 or radius <= 0:
         return np.arange(n)[:, None]
-    near = cKDTree(u).query_ball_point(u, radius)
-    k = max(len(p) for p in near)
-    return np.array([p + [i] * (k - len(p)) for i, p in enumerate(near)], dtype=int)
+    if n > BRUTE:
+        from scipy.spatial import cKDTree
+
+        near = cKDTree(u).query_ball_point(u, radius)
+        k = max(len(p) for p in near)
+        return np.array([p + [i] * (k - len(p)) for i, p in enumerate(near)], dtype=int)
+    pairs = [(a + r, c) for a, d2 in _distances(u) for r, c in [np.nonzero(d2 <= radius * radius)]]
+    rows, cols = np.concatenate([r for r, _ in pairs]), np.concatenate([c for _, c in pairs])  # rows ascending
+    counts = np.bincount(rows, minlength=n)
+    table = np.repeat(np.arange(n)[:, None], counts.max(), axis=1)
+    table[rows, np.arange(rows.size) - np.repeat(np.cumsum(counts) - counts, counts)] = cols
+    return table
+
+
+def _distances(u: np.ndarray):
+    """(first row, squared distances (rows, n)) of the points ``u`` (n, d) to all of them, block by block."""
+    n, d = u.shape
+    step = max(1, BLOCK // (n * d))
+    for a in range(0, n, step):
+        yield a, np.sum((u[a : a + step, None, :] - u[None, :, :]) ** 2, axis=2)
 
 
 def on_face(nb: np.ndarray, sel: np.ndarray) -> np.ndarray:
