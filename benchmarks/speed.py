@@ -25,14 +25,20 @@ in fresh interpreters, also as ratios to the yardstick measured in the same run.
 Then (unless ``--no-rounds``) the exchange rounds of both problems three ways, in-process with one job and no
 proof: cold rounds on a growing working set (every round from the last iterate, zero multipliers), warm rounds
 (IPOPT from the last round's primal and dual solution, :data:`qftopt.synth.exchange.WARM_ROUNDS`), and warm rounds
-on a working set that also shrinks (:mod:`qftopt.synth.workingset`): rounds, IPOPT iterations, working-set sizes,
-NLP seconds, the objective and the status; and each round of the default (the last) with its start.
+on a working set that also shrinks (:mod:`qftopt.synth.workingset`), each with a full screen every round, and
+the default, whose rounds between full screens screen near the last worst points
+(:data:`qftopt.synth.exchange.FULL_EVERY`): rounds, focused rounds, IPOPT iterations, working-set sizes, NLP and
+screen seconds, the objective and the status; and each round of the default (the last) with its start.
+
+Last, the targets of issue 18 against the commands' wall times in this run. Every timing line is taken on
+whatever the machine is doing: the load average is printed at the start and at the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import os
 import statistics
 import subprocess
 import sys
@@ -180,37 +186,41 @@ def solve_phases(name: str) -> list[tuple[str, float]]:
     return rows
 
 
-ROUND_VARIANTS = (("cold rounds, growing set", False, 0), ("warm rounds, growing set", True, 0),
-                  ("warm rounds, shrinking set", True, None))
+ROUND_VARIANTS = (("cold rounds, growing set", False, 0, 1), ("warm rounds, growing set", True, 0, 1),
+                  ("warm rounds, shrinking set", True, None, 1), ("warm, shrinking, focused screens", True, None, None))
+TARGETS = {("pump_actuator", "solve"): 3.0, ("qft_toolbox_ex2", "solve"): 1.0, ("pump_actuator", "check"): 1.0}
 
 
 def round_variants(name: str) -> None:
-    """The exchange rounds of ``name`` with and without warm starts and a shrinking working set (one job, in
-    process, so that the switches reach the exchange loop; no proof)."""
+    """The exchange rounds of ``name`` with and without warm starts, a shrinking working set and focused screens (one
+    job, in process, so that the switches reach the exchange loop; no proof)."""
     from qftopt.synth import exchange, solve, workingset
 
     problem = pb.load(ROOT / "problems" / f"{name}.toml")
-    default_drop = workingset.DROP_ROUNDS
-    print(f"{name}: {'variant':<28} {'status':<9} {'objective':>10} {'rounds':>6} {'IPOPT it':>8} {'it/round':>8} "
-          f"{'pairs mean':>10} {'pairs max':>9} {'NLP s':>7}")
+    default_drop, default_full = workingset.DROP_ROUNDS, exchange.FULL_EVERY
+    print(f"{name}: {'variant':<33} {'status':<9} {'objective':>10} {'rounds':>6} {'focused':>7} {'IPOPT it':>8} "
+          f"{'it/round':>8} {'pairs mean':>10} {'pairs max':>9} {'NLP s':>7} {'screen s':>8}")
     try:
-        for label, warm, drop in ROUND_VARIANTS:
+        for label, warm, drop, full in ROUND_VARIANTS:
             exchange.WARM_ROUNDS, workingset.DROP_ROUNDS = warm, default_drop if drop is None else drop
+            exchange.FULL_EVERY = default_full if full is None else full
             sol = solve(problem, jobs=1, prove_time=None)
             rounds = [r for st in sol.starts for r in st.rounds]
             sizes = [[r.solved_pairs for r in st.rounds] for st in sol.starts]
             flat = [n for sz in sizes for n in sz]
             its = sum(r.iterations for r in rounds)
             objective = f"{sol.best.objective:.5f}" if sol.best is not None else "-"
-            print(f"{name}: {label:<28} {sol.status:<9} {objective:>10} {len(rounds):>6} {its:>8} "
-                  f"{its / max(len(rounds), 1):>8.1f} {statistics.mean(flat):>10.0f} {max(flat):>9} "
-                  f"{sum(r.nlp_seconds for r in rounds):>7.2f}", flush=True)
+            print(f"{name}: {label:<33} {sol.status:<9} {objective:>10} {len(rounds):>6} "
+                  f"{sum(r.focused for r in rounds):>7} {its:>8} {its / max(len(rounds), 1):>8.1f} "
+                  f"{statistics.mean(flat):>10.0f} {max(flat):>9} {sum(r.nlp_seconds for r in rounds):>7.2f} "
+                  f"{sum(r.screen_seconds for r in rounds):>8.2f}", flush=True)
         print(f"{name}: rounds of the last variant (start, round: IPOPT iterations, pairs the NLP saw, dropped after)")
         for st, sz in zip(sol.starts, sizes):
             print(f"  start {st.start} ({st.status}): " + ", ".join(
-                f"{r.index}: {r.iterations} it, {n} pairs, -{r.dropped}" for r, n in zip(st.rounds, sz)))
+                f"{r.index}: {r.iterations} it, {n} pairs, -{r.dropped}{' (focused)' if r.focused else ''}"
+                for r, n in zip(st.rounds, sz)))
     finally:
-        exchange.WARM_ROUNDS, workingset.DROP_ROUNDS = True, default_drop
+        exchange.WARM_ROUNDS, workingset.DROP_ROUNDS, exchange.FULL_EVERY = True, default_drop, default_full
 
 
 def main() -> None:
@@ -222,6 +232,7 @@ def main() -> None:
     from qftopt.cli import tune_allocator
 
     tune_allocator()  # as the CLI does, so that the in-process phases allocate as the commands do
+    print("load average at the start: " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
     yard_s, yard = best_of(args.repeat, yardstick)
     print(f"yardstick: {yard['plants']} plants x 4000 frequencies in a Python loop: {yard_s:.2f} s")
     print(f"{'problem':<17} {'phase':<36} {'s':>8} {'x yardstick':>12}")
@@ -237,21 +248,34 @@ def main() -> None:
                   f"|S| {yard['sensitivity']:.4f} / {specs['sensitivity']:.4f}, tracking excess "
                   f"{yard['tracking_db']:+.2e} / {specs['tracking']:+.2e} dB, largest real part "
                   f"{yard['max_real_part']:.4f} / {report.max_closed_loop_real_part:.4f}")
+            print(f"{name:<17} {'  of which the box search':<36} {report.box['seconds']:>8.3f} "
+                  f"{report.box['seconds'] / yard_s:>12.4f}")
     if args.no_solve:
         return
     for name in PROBLEMS:
         for phase, seconds in solve_phases(name):
             print(f"{name:<17} {phase:<36} {seconds:>8.3f} {seconds / yard_s:>12.4f}", flush=True)
     print(f"{'problem':<17} {'command (wall, fresh interpreter)':<36} {'s':>8} {'x yardstick':>12} {'peak MB':>8}")
+    walls = {}
     for name in PROBLEMS:
         toml = f"problems/{name}.toml"
-        for argv in (["check", toml], ["solve", toml, "-o", "/dev/null", "--quiet"]):
+        for argv in (["check", toml], ["check", toml, "--no-prove"], ["solve", toml, "-o", "/dev/null", "--quiet"],
+                     ["solve", toml, "-o", "/dev/null", "--quiet", "--no-prove", "--no-bound"]):
             wall, mb = command_seconds(argv)
-            label = f"qftopt {argv[0]}"
+            label = " ".join(["qftopt", argv[0], *(a for a in argv if a.startswith("--no-"))])
+            walls[name, label] = wall
             print(f"{name:<17} {label:<36} {wall:>8.3f} {wall / yard_s:>12.4f} {mb:>8.0f}", flush=True)
     if not args.no_rounds:
         for name in PROBLEMS:
             round_variants(name)
+    print(f"issue 18's targets (yardstick {yard_s:.2f} s in this run): the proof and the bound are other work, so each "
+          "command is shown with and without them")
+    print(f"{'problem':<17} {'command':<36} {'x yardstick':>12} {'target':>7}  met")
+    for (name, label), wall in walls.items():
+        target = TARGETS.get((name, label.split()[1]))
+        if target is not None:
+            print(f"{name:<17} {label:<36} {wall / yard_s:>12.2f} {target:>7.1f}  {'yes' if wall / yard_s <= target else 'no'}")
+    print("load average at the end: " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
 
 
 if __name__ == "__main__":

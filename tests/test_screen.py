@@ -73,3 +73,17 @@ def test_focus_keeps_each_specs_worst_plants_and_their_worst_frequencies(ex2):
     again = screen.excess(layout, x, region) + [screen.nyquist_excess(layout, x, region)]
     for e, f in zip(worst, again):
         assert f.worst == pytest.approx(e.worst, abs=1e-12)
+
+
+def test_the_exchange_loop_screens_in_focus_between_full_screens_and_converges_on_a_full_one(ex2, monkeypatch):
+    from qftopt.synth import exchange
+
+    problem, layout, screen, x0 = ex2
+    monkeypatch.setattr(exchange, "FULL_EVERY", 100)  # every round after the first focused, unless it may end the loop
+    result = exchange.run(problem, layout, screen, x0)
+    screen.truncate(screen.family.size - (result.added.size if result.added is not None else 0))
+    assert any(r.focused for r in result.rounds) and not result.rounds[0].focused
+    assert result.status == "screened" and not result.rounds[-1].focused
+    x = result.x[: layout.size]
+    for kind in ("stability", "sensitivity"):
+        assert _brute_force(problem, layout, screen, x, kind).max() <= 1e-9

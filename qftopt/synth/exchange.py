@@ -13,6 +13,10 @@ Each round starts from the last converged round's primal and dual solution (WARM
 with a small barrier parameter; a pair carried over keeps its multipliers), and the working set shrinks as well
 as it grows: pairs far from binding for two rounds leave it, and the screen puts them back if they are violated
 again (:mod:`.workingset`).
+
+Between full screens (every FULL_EVERY rounds) a round screens only near the last full screen's worst plants and
+frequencies (:meth:`.screen.Screen.focus`); a round whose focused screen finds no violation, or none to add, screens
+in full before it ends, so that a round that declares convergence (or gives up) has seen every plant and frequency.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ DIVERGED = 0.25  # a round whose design destabilises this fraction of the family
 TRUST = 0.5  # log units: the trust region of the round after such a round (halved up to three times)
 NOISE_TOLERANCE = 2e-3  # log-squared units (0.009 dB): the noise peak between working points
 WARM_ROUNDS = True  # a round starts from the last converged round's primal and dual solution
+FULL_EVERY = 3  # a full screen at least every this many rounds, focused screens (Screen.focus) between
 
 
 @dataclass
@@ -58,6 +63,7 @@ class Round:
     objective: float
     dropped: int = 0  # pairs that left the working set after this round (:meth:`.workingset.WorkingSet.shrink`)
     solved_pairs: int = 0  # the pairs of this round's NLP (``pairs``: after the round's changes, the next round's)
+    focused: bool = False  # the round's screen looked only near the last full screen's worst points
 
 
 @dataclass
@@ -209,6 +215,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
     x_stable = x if start_stable else None
     trust = None
     noise_block = obj.minimize == "noise_effort"
+    region, since_full = None, 0
     for index in range(MAX_ROUNDS):
         solved_pairs = ws.size
         blocks, keys = _blocks(problem, screen, ws, spread_k), ws.block_keys(noise_block, spread_k)
@@ -219,29 +226,40 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
         x = nres.x
         t0 = time.perf_counter()
         xd = x[: layout.size]
-        excess = screen.excess(layout, xd)
-        if spread_k is not None:  # the controller's spread, not the tracking of the prefilter it has yet
-            excess[spread_k] = spreadmode.screen_spread(problem, screen, layout, xd, spread_k)
-        worst = [e.worst for e in excess]
+        focused = region is not None and since_full + 1 < FULL_EVERY
+        excess = _screen(problem, screen, layout, xd, spread_k, region if focused else None)
+        if focused and max(e.worst for e in excess) <= 0:  # a round that may converge screens in full
+            focused, excess = False, _screen(problem, screen, layout, xd, spread_k)
         maxre = screen.max_real_part(layout.controller.to_tf(xd))
         unstable = np.nonzero(~(maxre <= -problem.grid.min_decay))[0]
         # pairs far from binding leave before the violators join (a violated one comes back, and stays)
         dropped = ws.shrink(keys, nres.slack, spread_k) if nres.success and unstable.size == 0 else 0
+        added = _add_violators(problem, screen, layout, xd, ws, excess, unstable)
+        if focused and added == 0:  # nothing new near the last worst points: the round ends with a full screen
+            focused, excess = False, _screen(problem, screen, layout, xd, spread_k)
+            added = _add_violators(problem, screen, layout, xd, ws, excess, unstable)
+        worst = [e.worst for e in excess]
         if progress:
             for k, e in enumerate(excess):
                 if worst[k] > 0:
                     i, j = e.where
                     progress(f"    {problem.specs[k].label}: worst at {screen.family.model_name(i)} "
-                             f"w={screen.w[j]:.4g}, {int((e.max > 0).sum())} plants violate")
-        added = _add_violators(problem, screen, layout, xd, ws, excess, unstable)
+                             f"w={screen.w[j]:.4g}, {int((e.max > 0).sum())} plants violate"
+                             + (" (focused screen)" if focused else ""))
         if sides and unstable.size == 0:
             added += add_crossing_sides(screen, layout, xd, ws, _working_rows(ws, screen))
         noise_added = _add_noise(problem, screen, layout, x, ws)
-        if len(ws.pairs[ws.nyquist]):
-            added += _add_worst(ws, ws.nyquist, screen.nyquist_excess(layout, xd), screen.w)
+        nyq = screen.nyquist_excess(layout, xd, region if focused else None) if len(ws.pairs[ws.nyquist]) else None
+        if nyq is not None:
+            added += _add_worst(ws, ws.nyquist, nyq, screen.w)
+        if focused:
+            since_full += 1
+        else:
+            since_full = 0
+            region = screen.focus([e for k, e in enumerate(excess) if k != spread_k] + ([nyq] if nyq else []))
         rounds.append(Round(index, ws.size, ws.plants, nres.status, nres.iterations, nres.build_seconds,
                             nres.seconds, time.perf_counter() - t0, max(worst), unstable.size == 0, nres.objective,
-                            dropped, solved_pairs))
+                            dropped, solved_pairs, focused))
         if progress:
             progress(f"start {start} round {index}: {nres.status}, {nres.iterations} it, objective "
                      f"{nres.objective:.4f}, worst excess " + "/".join(f"{v:+.2g}" for v in worst) + ", "
@@ -280,6 +298,8 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
                 break
             x = x_stable
     infeasible = nres is not None and nres.status == "Infeasible_Problem_Detected"
+    if rounds and rounds[-1].focused:  # the binding specs come from a full screen
+        excess = _screen(problem, screen, layout, xd, spread_k)
     # the last round's screen already belongs to the final x
     binding = ([] if fit_failure is None else [fit_failure]) + _binding(problem, screen, excess, maxre)
     return result("locally infeasible" if infeasible else "not converged", binding)
@@ -313,6 +333,15 @@ def resume(problem: Problem, layout: Layout, screen: Screen, r: StartResult, poi
     out.rounds = r.rounds + out.rounds
     out.seconds += r.seconds
     return out
+
+
+def _screen(problem: Problem, screen: Screen, layout: Layout, x: np.ndarray, spread_k: int | None,
+            region=None) -> list[RowWorst]:
+    """Every spec's excess on the screen (on ``region`` only, when given: :meth:`.screen.Screen.focus`)."""
+    excess = screen.excess(layout, x, region)
+    if spread_k is not None:  # the controller's spread, not the tracking of the prefilter it has yet
+        excess[spread_k] = spreadmode.screen_spread(problem, screen, layout, x, spread_k)
+    return excess
 
 
 def _add_worst(ws: WorkingSet, k: int, e: RowWorst, w: np.ndarray) -> int:
