@@ -82,11 +82,16 @@ def neighbours(u: np.ndarray, radius: float) -> np.ndarray:
 
 
 def _distances(u: np.ndarray):
-    """(first row, squared distances (rows, n)) of the points ``u`` (n, d) to all of them, block by block."""
-    n, d = u.shape
-    step = max(1, BLOCK // (n * d))
+    """(first row, squared distances (rows, n)) of the points ``u`` (n, d) to all of them, block by block.
+
+    |a - b|^2 = |a|^2 + |b|^2 - 2 a.b (a matrix product), rounded to within 1e-15 of the differences' sum for unit
+    coordinates: a neighbour within a few rounding errors of the radius is the only one that can differ from a tree's.
+    """
+    n = u.shape[0]
+    sq = np.sum(u * u, axis=1)
+    step = max(1, BLOCK // n)
     for a in range(0, n, step):
-        yield a, np.sum((u[a : a + step, None, :] - u[None, :, :]) ** 2, axis=2)
+        yield a, np.maximum(sq[a : a + step, None] + sq[None, :] - 2.0 * (u[a : a + step] @ u.T), 0.0)
 
 
 def on_face(nb: np.ndarray, sel: np.ndarray) -> np.ndarray:
