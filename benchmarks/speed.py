@@ -30,7 +30,7 @@ the default, whose rounds between full screens screen near the last worst points
 (:data:`qftopt.synth.exchange.FULL_EVERY`): rounds, focused rounds, IPOPT iterations, working-set sizes, NLP and
 screen seconds, the objective and the status; and each round of the default (the last) with its start.
 
-Last, the targets of issue 18 against the commands' wall times in this run. Every timing line is taken on
+Last, the targets of issue 18 against the commands' wall times, each over the yardstick run just before it. Every timing line is taken on
 whatever the machine is doing: the load average is printed at the start and at the end.
 """
 
@@ -153,6 +153,30 @@ def phases(path: Path, repeat: int) -> tuple[list[tuple[str, float]], dict]:
     return rows, report
 
 
+def box_evaluations(path: Path) -> tuple[int, int]:
+    """(calls, points) of the excess function in the box search of the reference design's certificate."""
+    from qftopt.verify import boxsearch
+
+    problem = pb.load(path)
+    count = [0, 0]
+    ascend = boxsearch.ascend
+
+    def counted(f, *args):
+        def g(z):
+            count[0] += 1
+            count[1] += z.shape[0]
+            return f(z)
+
+        return ascend(g, *args)
+
+    boxsearch.ascend = counted
+    try:
+        certify(problem, dz.reference(problem))
+    finally:
+        boxsearch.ascend = ascend
+    return count[0], count[1]
+
+
 def command_seconds(argv: list[str]) -> tuple[float, float]:
     """(wall seconds, peak resident memory in MB) of one ``qftopt`` command in a fresh interpreter."""
     # VmHWM, not RUSAGE_SELF: ru_maxrss survives exec and would count this benchmark's own memory
@@ -250,31 +274,37 @@ def main() -> None:
                   f"{yard['max_real_part']:.4f} / {report.max_closed_loop_real_part:.4f}")
             print(f"{name:<17} {'  of which the box search':<36} {report.box['seconds']:>8.3f} "
                   f"{report.box['seconds'] / yard_s:>12.4f}")
+            calls, points = box_evaluations(ROOT / "problems" / f"{name}.toml")
+            print(f"box search of the reference design: {report.box['searches']} local searches, {calls} calls of the "
+                  f"excess, {points} points (a count: the same at any load)")
     if args.no_solve:
         return
     for name in PROBLEMS:
         for phase, seconds in solve_phases(name):
             print(f"{name:<17} {phase:<36} {seconds:>8.3f} {seconds / yard_s:>12.4f}", flush=True)
-    print(f"{'problem':<17} {'command (wall, fresh interpreter)':<36} {'s':>8} {'x yardstick':>12} {'peak MB':>8}")
+    print(f"{'problem':<17} {'command (wall, fresh interpreter)':<36} {'s':>8} {'x yardstick':>12} {'peak MB':>8} "
+          f"{'yardstick s':>11} {'load':>5}")
     walls = {}
     for name in PROBLEMS:
         toml = f"problems/{name}.toml"
         for argv in (["check", toml], ["check", toml, "--no-prove"], ["solve", toml, "-o", "/dev/null", "--quiet"],
                      ["solve", toml, "-o", "/dev/null", "--quiet", "--no-prove", "--no-bound"]):
+            near_s, _ = best_of(1, yardstick)  # the yardstick in the same minute as the command
             wall, mb = command_seconds(argv)
             label = " ".join(["qftopt", argv[0], *(a for a in argv if a.startswith("--no-"))])
-            walls[name, label] = wall
-            print(f"{name:<17} {label:<36} {wall:>8.3f} {wall / yard_s:>12.4f} {mb:>8.0f}", flush=True)
+            walls[name, label] = wall / near_s
+            print(f"{name:<17} {label:<36} {wall:>8.3f} {wall / near_s:>12.4f} {mb:>8.0f} {near_s:>11.2f} "
+                  f"{os.getloadavg()[0]:>5.2f}", flush=True)
     if not args.no_rounds:
         for name in PROBLEMS:
             round_variants(name)
-    print(f"issue 18's targets (yardstick {yard_s:.2f} s in this run): the proof and the bound are other work, so each "
-          "command is shown with and without them")
+    print("issue 18's targets, each command against the yardstick run just before it (the proof and the bound are "
+          "other work: each command with and without them)")
     print(f"{'problem':<17} {'command':<36} {'x yardstick':>12} {'target':>7}  met")
-    for (name, label), wall in walls.items():
+    for (name, label), ratio in walls.items():
         target = TARGETS.get((name, label.split()[1]))
         if target is not None:
-            print(f"{name:<17} {label:<36} {wall / yard_s:>12.2f} {target:>7.1f}  {'yes' if wall / yard_s <= target else 'no'}")
+            print(f"{name:<17} {label:<36} {ratio:>12.2f} {target:>7.1f}  {'yes' if ratio <= target else 'no'}")
     print("load average at the end: " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
 
 
