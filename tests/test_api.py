@@ -158,6 +158,31 @@ def test_export_bad_input_is_one_line(capsys):
     assert "--prewarp" in capsys.readouterr().err
 
 
+def test_export_takes_the_sampling_the_design_file_records(tmp_path, capsys):
+    import tomllib
+
+    from qftopt.studies.designfile import sampling_dict
+
+    sampled = ROOT / "problems" / "pump_actuator_sampled.toml"
+    ts = tomllib.loads(sampled.read_text())["controller"]["sample_time"]
+    recorded = sampling_dict(qftopt.load_problem(sampled))
+    assert recorded == {"sampling": {"sample_time": ts, "prewarp": None}}
+    data = json.loads(PUMP_DESIGN.read_text())
+    path = tmp_path / "design.json"
+    path.write_text(json.dumps({**data, "sampling": {"sample_time": ts, "prewarp": 50.0}}))
+    assert cli.main(["export", str(path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["ts"], out["prewarp"]) == (ts, 50.0)
+    assert cli.main(["export", str(path), "--ts", "0.002"]) == 0  # the flag wins
+    assert json.loads(capsys.readouterr().out)["ts"] == 0.002
+    assert cli.main(["export", str(PUMP_DESIGN)]) == 2  # a continuous design and no --ts
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--ts" in err
+    path.write_text(json.dumps({**data, "sampling": {"sample_time": -1}}))
+    assert cli.main(["export", str(path)]) == 2
+    assert "sampling.sample_time" in capsys.readouterr().err
+
+
 def ex2_loops(G: np.ndarray, w: np.ndarray, n: int = 31) -> np.ndarray:
     """L = G P over an n x n log grid of k, a in [1, 10] for toolbox example 2, P = k a / (s (s + a)): (n*n, w)."""
     k, a = (v.ravel()[:, None] for v in np.meshgrid(np.geomspace(1, 10, n), np.geomspace(1, 10, n)))

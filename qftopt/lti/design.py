@@ -98,8 +98,7 @@ def reference(problem: Problem, name: str | None = None) -> Design:
     return Design(*tfs, name=ref.name)
 
 
-def load(path: str | Path) -> Design:
-    """Read ``{"controller": {"num": [...], "den": [...]}, "prefilter": {...}}`` (prefilter optional)."""
+def _read(path: str | Path) -> dict:
     p = Path(path)
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
@@ -109,6 +108,33 @@ def load(path: str | Path) -> Design:
         raise ProblemError(str(path), f"not a readable JSON design: {exc}") from None
     if not isinstance(data, dict):
         raise ProblemError(str(path), "expected a JSON object")
+    return data
+
+
+def load_sampling(path: str | Path) -> tuple[float, float | None] | None:
+    """The ``sampling`` a design file records (``sample_time`` s, ``prewarp`` rad/s or None), or None when it
+    records none (a continuous loop, or a file not written by ``qftopt solve``)."""
+    d = _read(path).get("sampling")
+    if d is None:
+        return None
+    if not isinstance(d, dict):
+        raise ProblemError(f"{path}: sampling", "expected an object with sample_time and prewarp")
+    values = []
+    for key in ("sample_time", "prewarp"):
+        v = d.get(key)
+        if v is None and key == "prewarp":
+            values.append(None)
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise ProblemError(f"{path}: sampling.{key}", f"must be a positive number, got {v!r}")
+        values.append(float(v))
+    return values[0], values[1]
+
+
+def load(path: str | Path) -> Design:
+    """Read ``{"controller": {"num": [...], "den": [...]}, "prefilter": {...}}`` (prefilter optional)."""
+    p = Path(path)
+    data = _read(path)
     if "controller" not in data:
         raise ProblemError(f"{path}: controller", "missing required field")
     g = _tf(data["controller"], f"{path}: controller")

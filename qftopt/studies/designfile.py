@@ -26,7 +26,7 @@ def solution_dict(problem: Problem, sol: Solution, starts: int | None = None, se
     runs = [{"start": r.start, "status": r.status, "objective": r.objective, "seconds": r.seconds,
              "rounds": [vars(x) for x in r.rounds]} for r in sol.starts]
     out = {"problem": problem.name, "status": sol.status, "reason": sol.reason,
-           "objective": {"minimize": problem.objective.minimize}}
+           "objective": {"minimize": problem.objective.minimize}, **sampling_dict(problem)}
     if sol.design is not None:
         out.update(sol.design.to_dict())
         out["objective"]["value"] = sol.best.objective
@@ -44,10 +44,18 @@ def solution_dict(problem: Problem, sol: Solution, starts: int | None = None, se
     return out
 
 
+def sampling_dict(problem: Problem) -> dict:
+    """``{"sampling": {"sample_time": ts, "prewarp": w}}`` for a sampled loop (what the design was checked with,
+    and what ``qftopt export`` samples it with by default), else ``{}``."""
+    s = problem.sampling
+    return {} if s is None else {"sampling": {"sample_time": s.ts, "prewarp": s.prewarp}}
+
+
 def design_dict(problem: Problem | None, design: Design) -> dict:
     """The content of DESIGN.json for a design alone; with the problem, also its metrics on the check family."""
     out = {"problem": problem.name if problem is not None else None, **design.to_dict()}
     if problem is not None:
+        out.update(sampling_dict(problem))
         from ..qft.family import build
 
         family = build(problem, problem.grid.check_parameter_points)
