@@ -7,7 +7,7 @@ the plant on axis 0.
 
 Frequency responses of a rational model come from its coefficients (:meth:`PlantFamily.polynomials`, the
 expression tree on the Rational backend): at s = jw a real polynomial splits into its even and odd parts,
-p(jw) = E(-w^2) + jw O(-w^2), two real Horner recurrences in w^2, a third of the tree's complex arithmetic. The
+p(jw) = E(-w^2) + jw O(-w^2), two real Horner recurrences in w^2 where the tree does complex arithmetic. The
 rounding of Horner's rule is bounded by 2 n eps sum |a_k| w^k / |p(jw)| (Higham, Accuracy and Stability of
 Numerical Algorithms, 2nd ed., sec. 5.1); where that bound exceeds HORNER_RTOL (a lightly damped factor
 typed as a power, expanded; an overflow) the rows are evaluated from the tree, as a model with a delay always is.
