@@ -217,19 +217,19 @@ def _by_variant(task: Task, lo: np.ndarray, hi: np.ndarray, r: np.ndarray) -> tu
 
 
 def _take(d, pos: np.ndarray, m: int):
-    """The columns ``pos`` of a form (a Dual or one of its subclasses) over ``m`` boxes; broadcast parts stay."""
-    if d.v is None:
-        return d
+    """The columns ``pos`` of a form (a Dual or one of its subclasses) over ``m`` boxes."""
+    return type(d)(_ci_columns(d.v, pos, m), _ci_columns(d.g, pos, m))
+
+
+def _ci_columns(z: iv.CI | None, cols, m: int) -> iv.CI | None:
+    """The columns ``cols`` (an index array or a slice) of a CI over ``m`` boxes; broadcast parts stay."""
+    if z is None:
+        return None
 
     def arr(x):
-        return x[..., pos] if isinstance(x, np.ndarray) and x.ndim and x.shape[-1] == m and m != pos.size else x
+        return x[..., cols] if isinstance(x, np.ndarray) and x.ndim and x.shape[-1] == m else x
 
-    def ci(z):
-        if z is None:
-            return None
-        return iv.CI((arr(z.re[0]), arr(z.re[1])), None if z.im is None else (arr(z.im[0]), arr(z.im[1])))
-
-    return type(d)(ci(d.v), ci(d.g))
+    return iv.CI((arr(z.re[0]), arr(z.re[1])), None if z.im is None else (arr(z.im[0]), arr(z.im[1])))
 
 
 def _taylor(task: Task, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -263,16 +263,8 @@ def _taylor(task: Task, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 def _columns(j: jet.Jet, cols: slice, m: int) -> jet.Jet:
-    """The columns ``cols`` of a Jet over ``m`` boxes (broadcast coefficients stay)."""
-    def arr(x):
-        return x[..., cols] if isinstance(x, np.ndarray) and x.ndim and x.shape[-1] == m else x
-
-    def ci(z):
-        if z is None:
-            return None
-        return iv.CI((arr(z.re[0]), arr(z.re[1])), None if z.im is None else (arr(z.im[0]), arr(z.im[1])))
-
-    return jet.Jet(ci(j.v), ci(j.d1), ci(j.d2))
+    """The columns ``cols`` of a Jet over ``m`` boxes."""
+    return jet.Jet(_ci_columns(j.v, cols, m), _ci_columns(j.d1, cols, m), _ci_columns(j.d2, cols, m))
 
 
 def _smear(box: list, upper: np.ndarray, r: np.ndarray, hints: list) -> np.ndarray:
