@@ -28,6 +28,7 @@ C_SCALE = 73.6  # natural log units (640 dB) of gain that weigh as a whole range
 SPAN = 2.3  # natural log units (20 dB): where a gain interval that is open at one end is first split
 CANDIDATES = 2  # the lowest stable centres of an evaluation that are checked densely (each may add cuts)
 BLOCK = 200_000  # (boxes x rows) per evaluation block: bounds the temporaries
+SENSITIVE = 1e-3  # nepers plus radians: a shape variable that widens log G1 less than this is not worth halving
 
 
 def _contract(lo: np.ndarray, hi: np.ndarray, groups: list[list[int]]) -> np.ndarray:
@@ -67,25 +68,28 @@ class Search:
         self.count = 0
         self.best, self.point = np.inf, None
         self.pruned = 0  # boxes left out as unstable
+        self.sensitive = True  # halve the variable the bound is most sensitive to (else the widest, relative to the root)
 
-    def _magnitude(self, lo: np.ndarray, hi: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray) -> np.ndarray:
-        out = np.empty(lo.shape[0])
+    def _magnitude(self, lo: np.ndarray, hi: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray):
+        out, at = np.empty(lo.shape[0]), np.empty(lo.shape[0])
         width = sum(b.A.size for b in self.rows.blocks)
         step = max(1, BLOCK // max(1, width))
         for s in range(0, out.size, step):
             sl = slice(s, s + step)
-            out[sl] = rx.lowest_gain(self.rows, self.st, lo[sl], hi[sl], c_lo[sl], c_hi[sl], self.w_ref)
-        return out
+            out[sl], at[sl] = rx.lowest_gain(self.rows, self.st, lo[sl], hi[sl], c_lo[sl], c_hi[sl], self.w_ref,
+                                             binding=True)
+        return out, at
 
     def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of the boxes (lo, hi) (shape columns, then the log gain; the gain's lower end is raised to the
-        bound in place), and the gain at which each centre was tested."""
+        bound in place), the gain at which each centre was tested, and the frequency (rad/s) that sets each bound
+        (nan: the box's own gain interval)."""
         d = self.d
         n = lo.shape[0]
         mid = 0.5 * (lo[:, :d] + hi[:, :d])
-        both = self._magnitude(np.vstack([lo[:, :d], mid]), np.vstack([hi[:, :d], mid]),
-                               np.tile(lo[:, d], 2), np.tile(hi[:, d], 2))
-        bound, val = both[:n], both[n:]
+        both, at = self._magnitude(np.vstack([lo[:, :d], mid]), np.vstack([hi[:, :d], mid]),
+                                   np.tile(lo[:, d], 2), np.tile(hi[:, d], 2))
+        bound, val, at = both[:n], both[n:], at[:n]
         lo[:, d] = np.maximum(lo[:, d], bound)
         test = _test_gain(val, lo[:, d], hi[:, d])
         live = bound < np.inf
@@ -108,17 +112,17 @@ class Search:
                                           right[check])
             bound[idx[check][gone]] = np.inf
             self.pruned += int(gone.sum())
-        return bound, test
+        return bound, test, at
 
     def push(self, lo: np.ndarray, hi: np.ndarray, target: float) -> None:
         keep = _contract(lo[:, : self.d], hi[:, : self.d], self.groups)
         lo, hi = lo[keep], hi[keep]
         if lo.shape[0] == 0:
             return
-        bounds, test = self.evaluate(lo, hi)
-        for b, a, c, t in zip(bounds, lo, hi, test):
+        bounds, test, at = self.evaluate(lo, hi)
+        for b, a, c, t, w in zip(bounds, lo, hi, test, at):
             if b < min(target, self.best) - TOLERANCE:
-                heapq.heappush(self.heap, (float(b), self.count, a, c, float(t)))
+                heapq.heappush(self.heap, (float(b), self.count, a, c, float(t), float(w)))
             self.count += 1
 
     def split(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -132,6 +136,8 @@ class Search:
         tested = np.column_stack([0.5 * (lo[:, : self.d] + hi[:, : self.d]), test])
         with np.errstate(invalid="ignore"):
             d = np.argmax(np.nan_to_num((hi - lo) / self.scale, nan=np.inf, posinf=np.inf), axis=1)
+        if self.sensitive:
+            d = self._sensitive(lo, hi, np.array([p[5] for p in picks]), d)
         r = np.arange(lo.shape[0])
         a, b = lo[r, d], hi[r, d]
         with np.errstate(invalid="ignore"):
@@ -142,12 +148,28 @@ class Search:
         lo2[r, d] = mid
         return np.vstack([lo, lo2]), np.vstack([hi, hi2]), tested
 
+    def _sensitive(self, lo: np.ndarray, hi: np.ndarray, at: np.ndarray, widest: np.ndarray) -> np.ndarray:
+        """The shape variable to halve in each box: the one whose own interval (the others at the box's centre)
+        widens the enclosure of log G1 (log-magnitude plus phase, nepers plus radians) most at the frequency
+        that sets the box's bound; ``widest`` where that frequency is not known or no shape variable is wide."""
+        d = self.d
+        ok = np.isfinite(at) & (widest < d)  # a gain interval that is widest (open, or the shape is small) is halved
+        if d == 0 or not np.any(ok):
+            return widest
+        i = np.nonzero(ok)[0]
+        mid = 0.5 * (lo[i, :d] + hi[i, :d])
+        a, b = np.repeat(mid, d, axis=0), np.repeat(mid, d, axis=0)
+        k = np.tile(np.arange(d), i.size)
+        a[np.arange(k.size), k] = lo[i, :d].ravel()
+        b[np.arange(k.size), k] = hi[i, :d].ravel()
+        w = np.repeat(at[i], d)
+        ph_lo, ph_hi, lm_lo, lm_hi = sb.enclose(self.st, a, b, w, w_ref=self.w_ref, paired=True)
+        with np.errstate(invalid="ignore"):
+            width = np.nan_to_num((ph_hi - ph_lo) + (lm_hi - lm_lo), nan=np.inf).reshape(i.size, d)
+        out = widest.copy()
+        wide = np.max(width, axis=1) > SENSITIVE
+        out[i[wide]] = np.argmax(width[wide], axis=1)
+        return out
+
     def lowest(self) -> float:
         return self.heap[0][0] if self.heap else np.inf
-
-    def close(self, cap: float) -> None:
-        """Drop the boxes whose bound is at least ``cap`` (all of them, when the lowest is)."""
-        if self.lowest() >= cap:
-            self.heap.clear()
-
-

@@ -18,10 +18,12 @@ The relaxation (each part is a condition that every certified design meets)
       template's corners), by zero exclusion (:mod:`.instability`).
 
 How
-    Best-first branch and bound over boxes of (shape, gain) (:mod:`.bnb`). The search stops when the
-    lowest box bound is within TOLERANCE of the best point of the relaxation or of ``incumbent`` (a
-    certified design's objective), status "closed", or at the time budget, status "unfinished": the value
-    is then the lowest bound over the boxes still open, which is a valid bound all the same.
+    Best-first branch and bound over boxes of (shape, gain) (:mod:`.bnb`). The search closes (status "closed")
+    when the lowest box bound is within TOLERANCE of the best point of the relaxation or of ``incumbent`` (a
+    certified design's objective), or within GAP_SHARE of the gap to ``incumbent`` when that is larger (the
+    gap is then known to 1 % of itself); it ends "unfinished" at the time or box budget, or when it stalls
+    (the last half of its boxes raised the bound by less than STALL_SHARE of what was left): the value is then
+    the lowest bound over the boxes still open, which is a valid bound all the same.
 """
 
 from __future__ import annotations
@@ -48,6 +50,11 @@ CUT_TESTS = 4  # the lowest boxes of a pass whose tested points are checked on t
 DENSE_PLANTS = 64  # plants of that check
 MAX_ROWS = 200_000  # rows of the relaxation, at most, before cuts stop
 SUPPORTED = ("hf_gain", "gain_at")
+GAP_SHARE = 0.01  # the search closes when the bound is within this share of the gap to a certified design's objective
+STALL_BOXES = 200  # boxes before the stall test applies
+STALL_SHARE = 0.05  # stalled: the last half of the boxes closed less than this share of what was left
+STALL_GAIN = 0.1 / rx.DB  # natural log (0.1 dB): the same, when nothing finite was left to close
+STOPPED = {"closed": "closed", "time": "time budget", "boxes": "box budget", "stalled": "stalled"}
 
 
 @dataclass
@@ -75,6 +82,7 @@ class LowerBound:
     structure: Structure | None = None
     stability_plants: int = 0  # plants whose closed-loop stability the relaxation asks (0: none could be tested)
     unstable_boxes: int = 0  # boxes left out because no controller in them is stable with one of those plants
+    stopped: str = "closed"  # why the search ended: "closed", "time", "boxes" (max_boxes) or "stalled"
 
     @property
     def value_db(self) -> float:
@@ -109,7 +117,7 @@ class LowerBound:
                     "best_node_bound": self.status == "unfinished", "relaxation_db": _finite(rx.DB * self.relaxation),
                     "boxes": self.boxes, "open": self.open, "seconds": self.seconds, "frequencies": self.frequencies.size,
                     "plants": self.plants, "rows": self.rows, "stability_plants": self.stability_plants,
-                    "unstable_boxes": self.unstable_boxes})
+                    "unstable_boxes": self.unstable_boxes, "stopped": self.stopped})
         if objective is not None:
             out["gap_db"] = _finite(self.gap_db(objective))
         return out
@@ -118,7 +126,7 @@ class LowerBound:
         if self.status == "unsupported":
             return f"no lower bound for minimize = {self.objective}"
         what = self.quantity
-        label = "" if self.status == "closed" else " (unfinished: the best node bound)"
+        label = "" if self.status == "closed" else f" (unfinished: the best node bound; {STOPPED[self.stopped]})"
         return (f"lower bound on {what}: {self.value_db:.2f} dB{label}; {self.boxes} boxes, {self.rows} (plant, "
                 f"frequency) rows at {self.frequencies.size} frequencies, {self.seconds:.1f} s")
 
@@ -151,9 +159,29 @@ def dense_rows(family: fam.PlantFamily, used: np.ndarray, stab: np.ndarray) -> n
     return np.union1d(pick, stab)
 
 
+def _tolerance(target: float, lowest: float) -> float:
+    """How close (natural log) the lowest box bound must come to the best known value to close the search:
+    TOLERANCE, or GAP_SHARE of the gap to a certified design's objective when that is larger."""
+    gap = target - lowest
+    return max(TOLERANCE, GAP_SHARE * gap) if np.isfinite(gap) else TOLERANCE
+
+
+def _stalled(history: list[tuple[int, float]], cap: float) -> bool:
+    """Whether the search's last half of boxes (at least STALL_BOXES in all) raised the lowest bound by less than
+    STALL_SHARE of what was left to ``cap`` at the half (by less than STALL_GAIN when that was not finite)."""
+    count, now = history[-1]
+    if count < STALL_BOXES:
+        return False
+    then = next(v for c, v in reversed(history) if c <= count // 2)
+    if now == then:  # both -inf too: doubling the boxes gave nothing
+        return True
+    left = cap - then
+    return bool(now - then < (STALL_SHARE * left if np.isfinite(left) else STALL_GAIN))
+
+
 def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | None = None,
                 frequencies: np.ndarray | None = None, progress=None, max_boxes: int | None = None,
-                family: fam.PlantFamily | None = None) -> LowerBound:
+                family: fam.PlantFamily | None = None, stall: bool = True) -> LowerBound:
     """A lower bound on the objective of every certified design of the problem's controller structure.
 
     Parameters
@@ -166,6 +194,9 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     progress : callable(str) for progress lines.
     max_boxes : stop after about this many boxes too (a budget that does not depend on the machine's load).
     family : the check family (:func:`qftopt.qft.family.build` at the check parameter points), when already built.
+    stall : stop early ("unfinished", ``stopped = "stalled"``) when doubling the boxes searched raised the bound by
+        less than STALL_SHARE of what is left (:func:`_stalled`), so a problem that will not close in the budget
+        does not take all of it.
 
     Returns
     -------
@@ -196,26 +227,35 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     target = np.inf if incumbent is None else float(incumbent)
     search = bnb.Search(rows, st, w_ref, unstable, passes)
     search.push(search.root_lo[None].copy(), search.root_hi[None].copy(), target)
-    last = t0
-    search.close(min(target, search.best) - TOLERANCE)
-    while search.heap and time.perf_counter() - t0 < seconds and (max_boxes is None or search.count < max_boxes):
+    last, history, stopped = t0, [(0, -np.inf)], "closed"
+    while search.heap:
+        cap = min(target, search.best)
+        if search.lowest() >= cap - _tolerance(target, search.lowest()):
+            break
+        if time.perf_counter() - t0 >= seconds:
+            stopped = "time"
+        elif max_boxes is not None and search.count >= max_boxes:
+            stopped = "boxes"
+        elif stall and _stalled(history, cap):
+            stopped = "stalled"
+        if stopped != "closed":
+            break
         lo, hi, tested = search.split(int(np.clip(WORK // max(rows.size, 1), 1, BATCH)))
         for x in tested[np.isfinite(tested[:, -1])][:CUT_TESTS]:  # a failing point adds the rows that exclude it
             passes(x)
         search.push(lo, hi, target)
-        search.close(min(target, search.best) - TOLERANCE)  # the best point may have moved below every box
+        history.append((search.count, search.lowest()))
         if progress and time.perf_counter() - last > 2.0:
             last = time.perf_counter()
             progress(f"lower bound: {search.count} boxes, {len(search.heap)} open, {search.pruned} unstable, "
                      f"lowest {rx.DB * search.lowest():.3f} dB, relaxation {rx.DB * search.best:.3f} dB")
-    closed = not search.heap
     cap = min(target, search.best) - TOLERANCE
     value = min(search.lowest(), cap) if np.isfinite(cap) else search.lowest()
-    if closed and not np.isfinite(cap):
+    if not search.heap and not np.isfinite(cap):
         value = search.best  # every box is empty or unbounded: +inf (no design) or -inf (no finite bound)
-    out = LowerBound(obj, float(value), "closed" if closed else "unfinished", search.best, search.point,
+    out = LowerBound(obj, float(value), "closed" if stopped == "closed" else "unfinished", search.best, search.point,
                      search.count, len(search.heap), time.perf_counter() - t0, rows.w, rows.used.size, rows.size, st,
-                     len(unstable.rows), search.pruned)
+                     len(unstable.rows), search.pruned, stopped)
     if progress:
         progress(out.describe())
     return out

@@ -70,17 +70,16 @@ class Block:
     spec: np.ndarray
 
     @classmethod
-    def of(cls, w: np.ndarray, parts: list[list[tuple]]) -> Block:
-        """From per-frequency lists of (A, kappa, C, spec) row arrays."""
-        width = max([sum(p[0].size for p in ps) for ps in parts] + [1])
+    def of(cls, w: np.ndarray, rows: list[tuple]) -> Block:
+        """From per-frequency (A, kappa, C, spec) row arrays."""
+        width = max([r[0].size for r in rows] + [1])
         A = np.full((w.size, width), np.nan)
         C = np.full((w.size, width), np.nan)
         kappa = np.zeros((w.size, width), complex)
         spec = np.full((w.size, width), -1)
-        for j, ps in enumerate(parts):
-            if ps:
-                n = sum(p[0].size for p in ps)
-                A[j, :n], kappa[j, :n], C[j, :n], spec[j, :n] = (np.concatenate([p[i] for p in ps]) for i in range(4))
+        for j, r in enumerate(rows):
+            n = r[0].size
+            A[j, :n], kappa[j, :n], C[j, :n], spec[j, :n] = r
         return cls(np.asarray(w, float), A, kappa, C, spec)
 
     @property
@@ -89,24 +88,37 @@ class Block:
 
 
 class Rows:
-    """The relaxation: the rows at the design frequencies, and the cuts added where a candidate failed."""
+    """The relaxation: the rows at the design frequencies, and the cuts added where a candidate failed.
 
-    def __init__(self, base: Block, used: np.ndarray):
-        self.base, self.used = base, used  # the check-family rows of the base block's plants
-        self.cuts: dict[float, list[tuple]] = {}
-        self._cut_block: Block | None = None
-        self._stale = False
+    Rows are kept per frequency and evaluated in blocks of frequencies with similar row counts (each block is
+    padded to its widest frequency; a frequency's rows stay in one block, where their forbidden sets are merged
+    before the controller's magnitude range widens them)."""
+
+    def __init__(self, parts: dict[float, list[tuple]], used: np.ndarray):
+        self.parts = parts  # frequency (rad/s) -> list of (A, kappa, C, spec) row arrays
+        self.used = used  # the check-family rows of the base rows' plants
+        self.cut_parts: dict[float, int] = {}  # cuts added at each frequency
+        self._blocks: list[Block] | None = None
+        self._joined: dict[float, tuple] = {}  # each frequency's rows as one (A, kappa, C, spec)
+
+    def _rows_at(self, w: float) -> tuple:
+        if w not in self._joined:
+            self._joined[w] = tuple(np.concatenate([p[i] for p in self.parts[w]]) for i in range(4))
+        return self._joined[w]
 
     @property
     def blocks(self) -> list[Block]:
-        if self._stale:  # the cuts' block is rebuilt once after a batch of additions
-            keys = sorted(self.cuts)
-            self._cut_block, self._stale = Block.of(np.array(keys), [self.cuts[k] for k in keys]), False
-        return [self.base] + ([self._cut_block] if self._cut_block is not None else [])
+        if self._blocks is None:  # rebuilt once after a batch of additions
+            keys = [k for k in sorted(self.parts) if self.parts[k]]
+            count = np.array([self._rows_at(k)[0].size for k in keys])
+            bucket = np.ceil(np.log2(np.maximum(count, 1))).astype(int)
+            self._blocks = [Block.of(np.array([keys[j] for j in sel]), [self._rows_at(keys[j]) for j in sel])
+                            for sel in (np.nonzero(bucket == b)[0] for b in np.unique(bucket))]
+        return self._blocks
 
     @property
     def w(self) -> np.ndarray:
-        return np.unique(np.concatenate([b.w for b in self.blocks]))
+        return np.array(sorted(k for k, v in self.parts.items() if v))
 
     @property
     def size(self) -> int:
@@ -114,8 +126,10 @@ class Rows:
 
     def add(self, w: float, part: tuple) -> None:
         """Add rows (A, kappa, C, spec) at the check frequency ``w``."""
-        self.cuts.setdefault(float(w), []).append(part)
-        self._stale = True
+        self.parts.setdefault(float(w), []).append(part)
+        self.cut_parts[float(w)] = self.cut_parts.get(float(w), 0) + 1
+        self._joined.pop(float(w), None)
+        self._blocks = None
 
 
 def check_points(problem: Problem, w: np.ndarray) -> np.ndarray:
@@ -185,7 +199,7 @@ def build_rows(problem: Problem, family: PlantFamily, w: np.ndarray) -> Rows:
                 finite = np.isfinite(rows[0]) & np.isfinite(rows[1]) & np.isfinite(rows[2])
                 parts.append((rows[0][finite], rows[1][finite], rows[2][finite], np.full(int(finite.sum()), k)))
         per_freq.append(parts)
-    return Rows(Block.of(w, per_freq), np.array(sorted(used), dtype=int))
+    return Rows({float(wj): ps for wj, ps in zip(w, per_freq)}, np.array(sorted(used), dtype=int))
 
 
 def _min_cos(psi_lo: np.ndarray, psi_hi: np.ndarray) -> np.ndarray:
@@ -221,7 +235,7 @@ def allowed_magnitudes(rows: Block, ph_lo: np.ndarray, ph_hi: np.ndarray) -> tup
     return np.where(valid, a_lo, np.nan).reshape(n, nf, -1), np.where(valid, a_hi, np.nan).reshape(n, nf, -1)
 
 
-def lowest_common(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def lowest_common(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The lowest point of the intersection over frequencies of unions of intervals, per box.
 
     Parameters
@@ -230,22 +244,28 @@ def lowest_common(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    (n_boxes,) : the infimum of the intersection (+inf if it is empty, -inf if unbounded below). Each pass
+    x : (n_boxes,) the infimum of the intersection (+inf if it is empty, -inf if unbounded below). Each pass
         moves to the next interval start at a frequency that excludes the current point, so the value is a
         lower bound of the infimum after any number of passes (MAX_ITER).
+    at : (n_boxes,) int, the frequency whose interval start is x (the last to raise it).
     """
     lo_i = np.where(np.isnan(lo), np.inf, lo)
-    x = np.max(np.min(lo_i, axis=2), axis=1)
+    first = np.min(lo_i, axis=2)
+    at = np.argmax(first, axis=1)
+    x = first[np.arange(at.size), at]
     for _ in range(MAX_ITER):
         with np.errstate(invalid="ignore"):
             inside = np.any((lo_i <= x[:, None, None]) & (x[:, None, None] <= hi), axis=2)
             nxt = np.min(np.where(lo_i > x[:, None, None], lo_i, np.inf), axis=2)
         cand = np.where(inside, x[:, None], nxt)
-        new = np.max(cand, axis=1)
-        if np.all((new == x) | np.isinf(x)):
+        who = np.argmax(cand, axis=1)
+        new = cand[np.arange(who.size), who]
+        moved = (new != x) & ~np.isinf(x)
+        if not np.any(moved):
             break
-        x = new
-    return x
+        at = np.where(moved, who, at)
+        x = np.where(np.isinf(x), x, new)
+    return x, at
 
 
 def _allowed_gains(block: Block, st: Structure, lo: np.ndarray, hi: np.ndarray, w_ref: float):
@@ -266,7 +286,7 @@ def _pad(a: np.ndarray, k: int) -> np.ndarray:
 
 
 def lowest_gain(rows: Rows, st: Structure, lo: np.ndarray, hi: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray,
-                w_ref: float) -> np.ndarray:
+                w_ref: float, binding: bool = False):
     """The lowest objective gain (natural log of c) in [c_lo, c_hi] that any shape of each box may have.
 
     Parameters
@@ -274,19 +294,25 @@ def lowest_gain(rows: Rows, st: Structure, lo: np.ndarray, hi: np.ndarray, c_lo:
     st : the controller structure; lo, hi : (n_boxes, dimension) boxes of shapes (:mod:`.shapebox`).
     c_lo, c_hi : (n_boxes,) natural log, the boxes' interval of the objective gain (-inf and inf allowed).
     w_ref : the shape's normalisation (:func:`.shapebox.enclose`).
+    binding : also return the frequency that sets each value.
 
     Returns
     -------
-    (n_boxes,) natural log; +inf where no gain of the interval is allowed.
+    (n_boxes,) natural log; +inf where no gain of the interval is allowed. With ``binding``, also (n_boxes,)
+    rad/s, the frequency whose rows set the value (nan where the box's own gain interval does).
     """
-    parts = [_allowed_gains(b, st, lo, hi, w_ref) for b in rows.blocks]
+    blocks = rows.blocks
+    parts = [_allowed_gains(b, st, lo, hi, w_ref) for b in blocks]
     own = np.full((lo.shape[0], 1, 1), np.nan)  # the box's own gain interval, as one more "frequency"
     parts.append((own.copy(), own.copy()))
     parts[-1][0][:, 0, 0], parts[-1][1][:, 0, 0] = DB * np.asarray(c_lo, float), DB * np.asarray(c_hi, float)
     k = max(p[0].shape[2] for p in parts)
     a_lo = np.concatenate([_pad(p[0], k) for p in parts], axis=1)
     a_hi = np.concatenate([_pad(p[1], k) for p in parts], axis=1)
-    return lowest_common(a_lo, a_hi) / DB
+    x, at = lowest_common(a_lo, a_hi)
+    if not binding:
+        return x / DB
+    return x / DB, np.concatenate([b.w for b in blocks] + [[np.nan]])[at]
 
 
 class Cuts:
@@ -329,7 +355,7 @@ class Cuts:
                     e = np.nanmax(e_rows, 0)
             e = np.where(band & np.isfinite(e), e, -np.inf)
             for j in _peaks(e, CUT_FREQUENCIES):
-                if float(self.w[j]) in rows.cuts and len(rows.cuts[float(self.w[j])]) > MAX_CUTS_AT:
+                if rows.cut_parts.get(float(self.w[j]), 0) > MAX_CUTS_AT:
                     continue
                 if spec.kind == "tracking":
                     order = np.argsort(f[:, j])
