@@ -5,9 +5,11 @@ gain c. Its bound is the lowest gain of its interval that the relaxation (:func:
 leaves to some shape of the box; the interval's lower end is raised to it (no lower gain is possible), and
 the box leaves the search when its bound is +inf or when no controller in it is stable with one of the
 relaxation's stability plants (:class:`.instability.Instability`). Each box's centre shape is tested at its
-own lowest gain: a stable point is a point of the relaxation, and the lowest such point is the best known
-value. The box of lowest bound is halved along its widest side relative to the root box (a gain interval
-weighs C_SCALE per unit; an open one is cut SPAN inside its finite end).
+own lowest gain: a stable point that passes the dense check is a point of the relaxation, and the lowest such
+point is the best known value. The box of lowest bound is halved along the shape variable that widens the
+enclosure of log G1 most at the frequency that sets its bound (a halving there raises the bound most), or
+along the gain interval when that is the widest side relative to the root box (weighing C_SCALE per unit; an
+open one is cut SPAN inside its finite end), which zero exclusion needs.
 """
 
 from __future__ import annotations
@@ -80,7 +82,7 @@ class Search:
                                              binding=True)
         return out, at
 
-    def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Bounds of the boxes (lo, hi) (shape columns, then the log gain; the gain's lower end is raised to the
         bound in place), the gain at which each centre was tested, and the frequency (rad/s) that sets each bound
         (nan: the box's own gain interval)."""
@@ -126,8 +128,9 @@ class Search:
             self.count += 1
 
     def split(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pop the ``n`` lowest boxes and halve each along its widest side relative to the root box (an open gain
-        interval SPAN inside its finite end); the children, and the tested points (centre shape, gain) of the
+        """Pop the ``n`` lowest boxes and halve each along the shape variable its bound is most sensitive to
+        (:meth:`_sensitive`), or along the gain when that is the widest side relative to the root box (an open
+        gain interval SPAN inside its finite end); the children, and the tested points (centre shape, gain) of the
         popped boxes."""
         picks = [heapq.heappop(self.heap) for _ in range(min(n, len(self.heap)))]
         lo = np.array([p[2] for p in picks])
