@@ -29,6 +29,8 @@ C_SCALE = 73.6  # natural log units (640 dB) of gain that weigh as a whole range
 # a finite gain interval is hardly ever split (splitting the shape raised the bound faster on every problem tried)
 SPAN = 2.3  # natural log units (20 dB): where a gain interval that is open at one end is first split
 CANDIDATES = 2  # the lowest stable centres of an evaluation that are checked densely (each may add cuts)
+CENTRES = 4  # boxes of an evaluation, the lowest, whose centre shape's lowest gain is found (the others are tested
+# inside their gain interval)
 BLOCK = 200_000  # (boxes x rows) per evaluation block: bounds the temporaries
 SENSITIVE = 1e-3  # nepers plus radians: a shape variable that widens log G1 less than this is not worth halving
 
@@ -89,9 +91,12 @@ class Search:
         d = self.d
         n = lo.shape[0]
         mid = 0.5 * (lo[:, :d] + hi[:, :d])
-        both, at = self._magnitude(np.vstack([lo[:, :d], mid]), np.vstack([hi[:, :d], mid]),
-                                   np.tile(lo[:, d], 2), np.tile(hi[:, d], 2))
-        bound, val, at = both[:n], both[n:], at[:n]
+        bound, at = self._magnitude(lo[:, :d], hi[:, :d], lo[:, d], hi[:, d])
+        # the centres of the lowest boxes only: the candidates come from them, and each costs a box's evaluation
+        val = np.full(n, np.nan)
+        sel = np.argsort(bound)[:CENTRES]
+        sel = sel[bound[sel] < np.inf]
+        val[sel] = self._magnitude(mid[sel], mid[sel], lo[sel, d], hi[sel, d])[0]
         lo[:, d] = np.maximum(lo[:, d], bound)
         test = _test_gain(val, lo[:, d], hi[:, d])
         live = bound < np.inf

@@ -37,6 +37,7 @@ PER_DECADE = 10  # cells per decade of the check band, before halving
 DEPTH = 10  # halvings of a cell that fails the test
 MAX_CELLS = 512  # failing cells per (box, plant) test at one depth; more leaves the box undecided
 SHRINK = 0.7  # a halving must shrink the failing cells' width (decades) by this factor, or the test gives up
+PREFETCH = 3  # levels of halvings of a new cell enclosed with it (8 times the cells, at about the same cost)
 SPLIT_AT_ZERO = 1.0 / 16  # [0, b] halves at b/16, [a, inf] at 16 a
 UNSTABLE = 1e-9  # a root counts as right of the axis when Re p > UNSTABLE (1 + |p|), left below -UNSTABLE (1 + |p|)
 
@@ -106,6 +107,14 @@ class PlantCells:
         keys = list(zip(a.tolist(), b.tolist()))
         new = [k for k in dict.fromkeys(keys) if k not in self.cache]
         if new:
+            # a call costs the same for 10 cells as for 1000 (the tree walk): the halvings that zero exclusion may
+            # ask next are enclosed in the same call
+            na, nb = np.array([k[0] for k in new]), np.array([k[1] for k in new])
+            ca, cb = na, nb
+            for _ in range(PREFETCH):
+                ca, cb = _split(ca, cb)
+                na, nb = np.concatenate([na, ca]), np.concatenate([nb, cb])
+            new = [k for k in dict.fromkeys(zip(na.tolist(), nb.tolist())) if k not in self.cache]
             na, nb = np.array([k[0] for k in new]), np.array([k[1] for k in new])
             top = np.isinf(nb)
             out = np.empty((4, len(new)))
