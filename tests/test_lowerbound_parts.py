@@ -6,6 +6,7 @@ conditions), never from the modules under test.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -126,7 +127,8 @@ def small_problem(tmp_path) -> pb.Problem:
 
 
 def typed_feasible(problem, c, z, p, w):
-    """Every spec of SMALL at the frequencies w for every grid plant, for G = c (s + z)/(s + p)."""
+    """Every spec of SMALL at the frequencies w for every grid plant, for G = c (s + z)/(s + p), and the tracking
+    band of each plant for some prefilter of the structure."""
     ks, as_ = np.meshgrid(np.linspace(1, 4, 3), np.linspace(1, 3, 3))
     ks, as_ = np.append(2.5, ks.ravel()), np.append(2.0, as_.ravel())  # the nominal first, as the family
     s = 1j * w[None, None, :]
@@ -135,9 +137,13 @@ def typed_feasible(problem, c, z, p, w):
     T, S = np.abs(L / (1 + L)), np.abs(1 / (1 + L))
     ok = np.all(T <= 1.3 * (1 + 1e-9), axis=(1, 2)) & np.all(S <= 2.0 * (1 + 1e-9), axis=(1, 2))
     band = w <= 5
-    ratio = np.abs(1.2 / (1j * w / 3 + 1)) / np.abs(0.8 / (1j * w / 0.7 + 1) ** 2)
+    up, low = np.abs(1.2 / (1j * w / 3 + 1)), np.abs(0.8 / (1j * w / 0.7 + 1) ** 2)
     spread = T.max(axis=1) / T.min(axis=1)
-    return ok & np.all((spread <= ratio * (1 + 1e-8)) | ~band, axis=1)
+    # F = p1 p2/((s + p1)(s + p2)), poles in the default box [0.01, 1e4]: 1/(1 + (w/0.01)^2) <= |F| <= 1/(1 + (w/1e4)^2),
+    # and T_L <= |F T_i| <= T_U for every plant
+    f_lo, f_hi = 1 / (1 + (w / 0.01) ** 2), 1 / (1 + (w / 1e4) ** 2)
+    own = np.all((T <= up / f_lo * (1 + 1e-8)) & (T >= low / f_hi * (1 - 1e-8)), axis=1)
+    return ok & np.all((spread <= up / low * (1 + 1e-8)) & own | ~band, axis=1)
 
 
 def test_relaxation_at_a_point_is_the_lowest_gain_a_brute_scan_finds(tmp_path):
@@ -214,3 +220,24 @@ def test_zero_exclusion_leaves_out_only_unstable_gains():
     right = test.margins(np.zeros((1, 0)), np.array([c - 1.5])) > UNSTABLE
     assert right.any()
     assert test.excluded(np.zeros((1, 0)), np.zeros((1, 0)), np.array([c - 2]), np.array([c - 1]), right)[0]
+
+
+def test_prefilter_range_holds_every_prefilter_of_the_structure(tmp_path):
+    """|F(jw)| of F = 2 (s/z + 1)/((s/p + 1)(s^2/wn^2 + 2 zeta s/wn + 1)) (dc gain 2), corners in [0.1, 100] and
+    zeta in [0.3, 1], sampled, lies in the enclosure; a free prefilter gain has none."""
+    text = SMALL.replace("[prefilter]\nreal_poles = 2", "[prefilter]\nreal_zeros = 1\nreal_poles = 1\ncomplex_poles = 1\n"
+                                                        "box = [0.1, 100]\ndamping = [0.3, 1.0]\ndc_gain = 2.0")
+    path = tmp_path / "small_f.toml"
+    path.write_text(text)
+    problem = pb.load(path)
+    w = np.geomspace(0.01, 1e4, 61)
+    lo, hi = rx.prefilter_range(problem, w)
+    rng = np.random.default_rng(5)
+    s = 1j * w
+    for _ in range(300):
+        z, p, wn = 10 ** rng.uniform(-1, 2, 3)
+        zeta = rng.uniform(0.3, 1.0)
+        F = np.abs(2 * (s / z + 1) / ((s / p + 1) * (s * s / wn**2 + 2 * zeta * s / wn + 1)))
+        assert np.all(F >= lo * (1 - 1e-9)) and np.all(F <= hi * (1 + 1e-9))
+    free = dataclasses.replace(problem, prefilter=dataclasses.replace(problem.prefilter, dc_gain=None))
+    assert rx.prefilter_range(free, w) is None

@@ -5,13 +5,16 @@ What is bounded
     objective; :attr:`LowerBound.value_db` in dB). The bound holds for every controller of the problem's
     ``[controller]`` structure whose corner frequencies lie in its ``box`` and whose dampings lie in its
     ``damping`` range, whatever its gain, and which passes the sampled certificate
-    (:func:`qftopt.verify.sampled.certify`; a proved design passes it too). It says nothing of other
+    (:func:`qftopt.verify.sampled.certify`; a proved design passes it too) with a prefilter of the problem's
+    ``[prefilter]`` structure (with a fixed ``dc_gain``: its corners in its box, its dampings in its range; the
+    tracking rows use that range of |F|). It says nothing of other
     structures: a design with a corner removed (as :mod:`.degenerate` returns) has another structure, with
     a bound of its own. Other objectives get no bound ("unsupported").
 
 The relaxation (each part is a condition that every certified design meets)
     * every spec at the design frequencies (their nearest check-grid points) for the template outline of
-      the check family (:mod:`.relaxation`), and the rows added where a candidate failed: a candidate of
+      the check family (:mod:`.relaxation`; tracking: the spread, and each plant's band through the
+      prefilter's range of |F|), and the rows added where a candidate failed: a candidate of
       the relaxation (a box's centre at its lowest gain) is checked on the whole check grid for a few
       dozen check plants, and the (plant, frequency) pairs where it fails join the relaxation (cuts);
     * closed-loop stability with a few plants of the check family (each model's nominal plant and the

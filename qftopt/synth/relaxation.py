@@ -13,7 +13,11 @@ necessary for every ordered pair), with a_i = |alpha_i q_i|^2 (f_i = alpha_i L_i
 
     (a_i |q_k|^2 - delta^2 a_k |q_i|^2) m^2 + 2 m Re(e^{j theta} (a_i q_k - delta^2 a_k q_i)) + a_i - delta^2 a_k <= 0.
 
-Both are ``A m^2 + 2 m Re(e^{j theta} kappa) + C <= 0``. Over a box of shapes theta lies in an interval, and
+When the prefilter's gain is fixed (``dc_gain``) and it is continuous, |F(jw)| lies in an enclosure over its
+structure's box (:func:`prefilter_range`), and T_L <= |F f_i| <= T_U bounds each plant's own |f_i| between
+|T_L| / max|F| and |T_U| / min|F|: two rows of the first form (the lower one with every coefficient negated).
+
+All are ``A m^2 + 2 m Re(e^{j theta} kappa) + C <= 0``. Over a box of shapes theta lies in an interval, and
 replacing the middle term by its minimum over that interval gives a quadratic whose solution set contains
 that of every shape of the box: the forbidden magnitudes are exact per row (:func:`qftopt.qft.bounds.quadratic_forbidden`).
 Their union over rows, shifted by the box's range of log|G1| and intersected over frequencies, leaves the
@@ -48,6 +52,7 @@ CUT_FREQUENCIES = 2  # worst frequencies (local maxima of the excess) cut per sp
 CUT_PLANTS = 8  # plants per magnitude cut: the worst at that frequency
 CUT_PAIRS = 3  # plants of largest and of smallest |T| whose ordered pairs make a spread cut
 MAX_CUTS_AT = 8  # cuts at one frequency, at most
+PREFILTER_SLACK = 1e-6  # relative widening of the prefilter's |F| range (IPOPT relaxes bounds by 1e-8)
 MAX_ITER = 200  # passes of the intersection sweep (each moves past at least one gap; the bound holds at any pass)
 
 
@@ -158,6 +163,44 @@ def _spread_rows(P, H, delta):
     return a[i] * np.abs(q[k]) ** 2 - d2 * a[k] * np.abs(q[i]) ** 2, a[i] * q[k] - d2 * a[k] * q[i], a[i] - d2 * a[k]
 
 
+def prefilter_range(problem: Problem, w: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """An enclosure [lo, hi] (linear, (n_freq,)) of |F(jw)| over every prefilter of the problem's ``[prefilter]``
+    structure (its box and damping range, its fixed dc_gain) at the frequencies ``w``; None when the prefilter's
+    gain is free or it is sampled (then |F| is not bounded by its shape)."""
+    pf = problem.prefilter
+    if pf.dc_gain is None or pf.sampling is not None:
+        return None
+    lo, hi = sb.root_box(pf)
+    # the shape normalised at w = 0: F = dc_gain G1(jw) / G1(0), each factor's ratio enclosed exactly
+    with np.errstate(divide="ignore", invalid="ignore"):  # log 0 of the normalisation; no integrators to meet it
+        _, _, lm_lo, lm_hi = sb.enclose(pf, lo[None], hi[None], np.asarray(w, float), w_ref=0.0)
+    # widened by PREFILTER_SLACK: a solver may leave a corner at the box's edge a little outside it
+    return pf.dc_gain * np.exp(lm_lo[0]) * (1 - PREFILTER_SLACK), pf.dc_gain * np.exp(lm_hi[0]) * (1 + PREFILTER_SLACK)
+
+
+def _band_rows(P, H, g_lo, g_hi):
+    """(A, kappa, C) of g_lo <= |f_i| <= g_hi for the plants P (n,) at one frequency, f_i = T_i / F (the tracking
+    spec's closed loop without its prefilter); a bound of 0 or inf gives no rows."""
+    parts = []
+    if np.isfinite(g_hi):
+        parts.append(_magnitude_rows("tracking", P, None, H, g_hi))
+    if g_lo > 0:  # |f| >= g: the reversed inequality, every coefficient negated
+        parts.append(tuple(-r for r in _magnitude_rows("tracking", P, None, H, g_lo)))
+    if not parts:
+        return np.zeros(0), np.zeros(0, complex), np.zeros(0)
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))
+
+
+def _band(up, low, f_lo, f_hi):
+    """The band (g_lo, g_hi) of |T_i / F|: [|T_L|, |T_U|] to the certificate's tolerance (dB), divided by the
+    prefilter's range [f_lo, f_hi] of |F|; arrays of one shape."""
+    tol = 10 ** (TOLERANCE / 20)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g_hi = np.where(f_lo > 0, up * tol / f_lo, np.inf)
+        g_lo = np.where(np.isfinite(f_hi), low / tol / f_hi, 0.0)
+    return g_lo, g_hi
+
+
 def _spaced(rows: np.ndarray, n: int) -> np.ndarray:
     """At most ``n`` of ``rows``, evenly spaced over them."""
     return rows if rows.size <= n else np.unique(rows[np.linspace(0, rows.size - 1, n).round().astype(int)])
@@ -172,6 +215,7 @@ def build_rows(problem: Problem, family: PlantFamily, w: np.ndarray) -> Rows:
         P_all = family.response(w)
         Pd_all = family.response(w, "disturbance") if needs_disturbance(problem) else None
     H_all = problem.sensor_response(w)
+    f_range = prefilter_range(problem, w)
     per_freq, used = [], set()
     for j, wj in enumerate(w):
         ok = np.isfinite(P_all[:, j]) & (P_all[:, j] != 0)
@@ -191,6 +235,11 @@ def build_rows(problem: Problem, family: PlantFamily, w: np.ndarray) -> Rows:
                     pick = _spaced(keep, SPREAD_PLANTS)
                     rows = _spread_rows(P_all[pick, j], H_all[j], delta)
                     used.update(pick.tolist())
+                    if f_range is not None:  # each plant's own band, through the prefilter's range of |F|
+                        g_lo, g_hi = _band(up[0], low[0], f_range[0][j], f_range[1][j])
+                        band = _band_rows(P_all[keep, j], H_all[j], float(g_lo), float(g_hi))
+                        rows = tuple(np.concatenate([a, b]) for a, b in zip(rows, band))
+                        used.update(keep.tolist())
                 else:
                     gamma = float(sp.bound_magnitude(spec, np.array([wj]), problem.constants)[0]) * (1 + TOLERANCE)
                     Pd = None if Pd_all is None else Pd_all[keep, j]
@@ -332,6 +381,7 @@ class Cuts:
             self.P = family.response(self.w, rows=rows)
             self.Pd = family.response(self.w, "disturbance", rows=rows) if needs_disturbance(problem) else None
         self.H = problem.sensor_response(self.w)
+        self.f_range = prefilter_range(problem, self.w)
         self.ok = np.all(np.isfinite(self.P), axis=0)
         if self.Pd is not None:
             self.ok &= np.all(np.isfinite(self.Pd), axis=0)
@@ -350,6 +400,10 @@ class Cuts:
                 if spec.kind == "tracking":
                     up, low = sp.tracking_bounds(spec, self.w, problem.constants)
                     e = np.log(np.nanmax(f, 0) / np.nanmin(f, 0)) - np.log(up / low) - 2 * TOLERANCE / DB
+                    if self.f_range is not None:  # each plant's band through the prefilter's range of |F|
+                        g_lo, g_hi = _band(up, low, *self.f_range)
+                        e_rows = np.maximum(np.log(f / g_hi[None, :]), np.log(g_lo[None, :] / f))
+                        e = np.maximum(e, np.nanmax(e_rows, 0))
                 else:
                     e_rows = f / sp.bound_magnitude(spec, self.w, problem.constants)[None, :] - 1.0 - TOLERANCE
                     e = np.nanmax(e_rows, 0)
@@ -362,6 +416,12 @@ class Cuts:
                     pick = np.unique(np.concatenate([order[:CUT_PAIRS], order[-CUT_PAIRS:]]))
                     up, low = sp.tracking_bounds(spec, self.w[j : j + 1], problem.constants)
                     part = _spread_rows(P[pick, j], H[j], float(up[0] / low[0]) * 10 ** (2 * TOLERANCE / 20))
+                    if self.f_range is not None:
+                        worst = np.argsort(e_rows[:, j])[::-1][:CUT_PLANTS]
+                        worst = worst[e_rows[worst, j] > 0]
+                        band = _band_rows(P[worst, j], H[j], *(float(g[0]) for g in _band(
+                            up, low, self.f_range[0][j : j + 1], self.f_range[1][j : j + 1])))
+                        part = tuple(np.concatenate([a, b]) for a, b in zip(part, band))
                 else:
                     pick = np.argsort(e_rows[:, j])[::-1][:CUT_PLANTS]
                     pick = pick[e_rows[pick, j] > 0]
