@@ -124,6 +124,10 @@ def test_objectives_without_a_bound_say_so():
     lb = lower_bound(problem, seconds=1)
     assert lb.status == "unsupported" and lb.value == -np.inf
     assert "no lower bound" in lb.describe()
+    # a sampled controller runs as G(j c tan(wT/2)) with a hold: the continuous rows do not hold for it
+    sampled = lower_bound(pb.load(ROOT / "problems" / "pump_actuator_sampled.toml"), seconds=1)
+    assert sampled.status == "unsupported" and sampled.value == -np.inf
+    assert "sampled controller" in sampled.describe() and sampled.to_dict()["note"] == "a sampled controller"
 
 
 def test_solve_reports_the_bound_and_the_gap(tmp_path):

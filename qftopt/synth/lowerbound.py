@@ -9,7 +9,8 @@ What is bounded
     ``[prefilter]`` structure (with a fixed ``dc_gain``: its corners in its box, its dampings in its range; the
     tracking rows use that range of |F|). It says nothing of other
     structures: a design with a corner removed (as :mod:`.degenerate` returns) has another structure, with
-    a bound of its own. Other objectives get no bound ("unsupported").
+    a bound of its own. Other objectives, and a sampled controller (whose loop runs at G(j c tan(wT/2)) with a
+    hold, which neither the rows nor zero exclusion enclose), get no bound ("unsupported").
 
 The relaxation (each part is a condition that every certified design meets)
     * every spec at the design frequencies (their nearest check-grid points) for the template outline of
@@ -86,6 +87,7 @@ class LowerBound:
     stability_plants: int = 0  # plants whose closed-loop stability the relaxation asks (0: none could be tested)
     unstable_boxes: int = 0  # boxes left out because no controller in them is stable with one of those plants
     stopped: str = "closed"  # why the search ended: "closed", "time", "boxes" (max_boxes) or "stalled"
+    note: str = ""  # what has no bound, when unsupported for another reason than the objective
 
     @property
     def value_db(self) -> float:
@@ -115,7 +117,7 @@ class LowerBound:
         (JSON has no infinity): -inf no finite bound, +inf (a closed bound) no design of the structure."""
         out = {"objective": self.objective, "status": self.status}
         if self.status == "unsupported":
-            return out
+            return out | ({"note": self.note} if self.note else {})
         out.update({"quantity": self.quantity, "value": _finite(self.value), "value_db": _finite(self.value_db),
                     "best_node_bound": self.status == "unfinished", "relaxation_db": _finite(rx.DB * self.relaxation),
                     "boxes": self.boxes, "open": self.open, "seconds": self.seconds, "frequencies": self.frequencies.size,
@@ -127,7 +129,7 @@ class LowerBound:
 
     def describe(self) -> str:
         if self.status == "unsupported":
-            return f"no lower bound for minimize = {self.objective}"
+            return f"no lower bound for {self.note or f'minimize = {self.objective}'}"
         what = self.quantity
         label = "" if self.status == "closed" else f" (unfinished: the best node bound; {STOPPED[self.stopped]})"
         return (f"lower bound on {what}: {self.value_db:.2f} dB{label}; {self.boxes} boxes, {self.rows} (plant, "
@@ -210,6 +212,8 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     st = problem.controller
     if obj not in SUPPORTED:
         return LowerBound(obj, -np.inf, "unsupported", structure=st)
+    if st.sampling is not None:  # the rows and zero exclusion are of a continuous loop, not of G(j c tan(wT/2))
+        return LowerBound(obj, -np.inf, "unsupported", structure=st, note="a sampled controller")
     w_ref = np.inf if obj == "hf_gain" else float(problem.objective.frequency)
     w = rx.check_points(problem, np.asarray(problem.grid.design if frequencies is None else frequencies, float))
     if family is None:
