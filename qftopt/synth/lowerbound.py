@@ -43,6 +43,7 @@ from ..verify.verdict import BOUND_TIME
 from . import bnb
 from . import relaxation as rx
 from . import shapebox as sb
+from .cuts import Cuts
 from .instability import Instability
 from .structure import Layout
 
@@ -222,7 +223,7 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     block = Layout.of(st, problem.prefilter).controller
     stab = stability_rows(family, w)
     unstable = Instability(problem, family, stab, block, w_ref)
-    cuts = rx.Cuts(problem, family, dense_rows(family, rows.used, stab))
+    cuts = Cuts(problem, family, dense_rows(family, rows.used, stab))
     wc = cuts.w
 
     def passes(x: np.ndarray) -> bool:

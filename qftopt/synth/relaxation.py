@@ -48,10 +48,6 @@ from .windows import outline
 DB = 20.0 / np.log(10.0)  # natural log to dB
 BASE_PLANTS = 96  # template plants per design frequency, at most (the cuts add the ones a candidate fails on)
 SPREAD_PLANTS = 24  # of them, those whose ordered pairs bound the tracking spread
-CUT_FREQUENCIES = 2  # worst frequencies (local maxima of the excess) cut per spec and candidate
-CUT_PLANTS = 8  # plants per magnitude cut: the worst at that frequency
-CUT_PAIRS = 3  # plants of largest and of smallest |T| whose ordered pairs make a spread cut
-MAX_CUTS_AT = 8  # cuts at one frequency, at most
 PREFILTER_SLACK = 1e-6  # relative widening of the prefilter's |F| range (IPOPT relaxes bounds by 1e-8)
 MAX_ITER = 200  # passes of the intersection sweep (each moves past at least one gap; the bound holds at any pass)
 
@@ -145,7 +141,7 @@ def check_points(problem: Problem, w: np.ndarray) -> np.ndarray:
     return np.unique(wc[near])
 
 
-def _magnitude_rows(kind, P, Pd, H, gamma):
+def magnitude_rows(kind, P, Pd, H, gamma):
     """(A, kappa, C) of |f_i| <= gamma for the plants P (n,) at one frequency (the module's first inequality)."""
     alpha, beta = qb.lft_coefficients(kind, P, H, Pd)
     q = P * H
@@ -153,7 +149,7 @@ def _magnitude_rows(kind, P, Pd, H, gamma):
         np.abs(beta) ** 2 - gamma**2 * np.ones(P.shape)
 
 
-def _spread_rows(P, H, delta):
+def spread_rows(P, H, delta):
     """(A, kappa, C) of |T_i| <= delta |T_k| for every ordered pair of the plants P (n,) at one frequency."""
     alpha, _ = qb.lft_coefficients("tracking", P, H)
     q = P * H
@@ -178,20 +174,20 @@ def prefilter_range(problem: Problem, w: np.ndarray) -> tuple[np.ndarray, np.nda
     return pf.dc_gain * np.exp(lm_lo[0]) * (1 - PREFILTER_SLACK), pf.dc_gain * np.exp(lm_hi[0]) * (1 + PREFILTER_SLACK)
 
 
-def _band_rows(P, H, g_lo, g_hi):
+def band_rows(P, H, g_lo, g_hi):
     """(A, kappa, C) of g_lo <= |f_i| <= g_hi for the plants P (n,) at one frequency, f_i = T_i / F (the tracking
     spec's closed loop without its prefilter); a bound of 0 or inf gives no rows."""
     parts = []
     if np.isfinite(g_hi):
-        parts.append(_magnitude_rows("tracking", P, None, H, g_hi))
+        parts.append(magnitude_rows("tracking", P, None, H, g_hi))
     if g_lo > 0:  # |f| >= g: the reversed inequality, every coefficient negated
-        parts.append(tuple(-r for r in _magnitude_rows("tracking", P, None, H, g_lo)))
+        parts.append(tuple(-r for r in magnitude_rows("tracking", P, None, H, g_lo)))
     if not parts:
         return np.zeros(0), np.zeros(0, complex), np.zeros(0)
     return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))
 
 
-def _band(up, low, f_lo, f_hi):
+def band_limits(up, low, f_lo, f_hi):
     """The band (g_lo, g_hi) of |T_i / F|: [|T_L|, |T_U|] to the certificate's tolerance (dB), divided by the
     prefilter's range [f_lo, f_hi] of |F|; arrays of one shape."""
     tol = 10 ** (TOLERANCE / 20)
@@ -233,17 +229,17 @@ def build_rows(problem: Problem, family: PlantFamily, w: np.ndarray) -> Rows:
                     up, low = sp.tracking_bounds(spec, np.array([wj]), problem.constants)
                     delta = float(up[0] / low[0]) * 10 ** (2 * TOLERANCE / 20)  # each side to the tolerance (dB)
                     pick = _spaced(keep, SPREAD_PLANTS)
-                    rows = _spread_rows(P_all[pick, j], H_all[j], delta)
+                    rows = spread_rows(P_all[pick, j], H_all[j], delta)
                     used.update(pick.tolist())
                     if f_range is not None:  # each plant's own band, through the prefilter's range of |F|
-                        g_lo, g_hi = _band(up[0], low[0], f_range[0][j], f_range[1][j])
-                        band = _band_rows(P_all[keep, j], H_all[j], float(g_lo), float(g_hi))
+                        g_lo, g_hi = band_limits(up[0], low[0], f_range[0][j], f_range[1][j])
+                        band = band_rows(P_all[keep, j], H_all[j], float(g_lo), float(g_hi))
                         rows = tuple(np.concatenate([a, b]) for a, b in zip(rows, band))
                         used.update(keep.tolist())
                 else:
                     gamma = float(sp.bound_magnitude(spec, np.array([wj]), problem.constants)[0]) * (1 + TOLERANCE)
                     Pd = None if Pd_all is None else Pd_all[keep, j]
-                    rows = _magnitude_rows(spec.kind, P_all[keep, j], Pd, H_all[j], gamma)
+                    rows = magnitude_rows(spec.kind, P_all[keep, j], Pd, H_all[j], gamma)
                     used.update(keep.tolist())
                 finite = np.isfinite(rows[0]) & np.isfinite(rows[1]) & np.isfinite(rows[2])
                 parts.append((rows[0][finite], rows[1][finite], rows[2][finite], np.full(int(finite.sum()), k)))
@@ -362,80 +358,3 @@ def lowest_gain(rows: Rows, st: Structure, lo: np.ndarray, hi: np.ndarray, c_lo:
     if not binding:
         return x / DB
     return x / DB, np.concatenate([b.w for b in blocks] + [[np.nan]])[at]
-
-
-class Cuts:
-    """Dense checks of a candidate controller on a few plants over the whole check grid, and the rows (cuts)
-    that exclude it where it fails: a candidate of the relaxation that fails a spec at a check frequency and a
-    check plant cannot be certified, and the rows of that pair join the relaxation.
-
-    Parameters
-    ----------
-    rows : the check family's rows screened (each a plant the certificate checks).
-    """
-
-    def __init__(self, problem: Problem, family: PlantFamily, rows: np.ndarray):
-        self.problem = problem
-        self.w = np.asarray(problem.grid.check, dtype=float)
-        with np.errstate(all="ignore"):
-            self.P = family.response(self.w, rows=rows)
-            self.Pd = family.response(self.w, "disturbance", rows=rows) if needs_disturbance(problem) else None
-        self.H = problem.sensor_response(self.w)
-        self.f_range = prefilter_range(problem, self.w)
-        self.ok = np.all(np.isfinite(self.P), axis=0)
-        if self.Pd is not None:
-            self.ok &= np.all(np.isfinite(self.Pd), axis=0)
-
-    def add(self, rows: Rows, G: np.ndarray) -> int:
-        """Add to ``rows`` the cuts of the controller with response ``G`` on the check grid; the number added."""
-        problem, P, H = self.problem, self.P, self.H
-        loop = sp.Loop(P=P, G=G[None, :], F=1.0, H=H[None, :], Pd=self.Pd)
-        added = 0
-        for k, spec in enumerate(problem.specs):
-            band = sp.applies(spec, self.w) & self.ok
-            if not np.any(band):
-                continue
-            with np.errstate(all="ignore"):
-                f = np.abs(sp.closed_loop(spec.kind, loop))
-                if spec.kind == "tracking":
-                    up, low = sp.tracking_bounds(spec, self.w, problem.constants)
-                    e = np.log(np.nanmax(f, 0) / np.nanmin(f, 0)) - np.log(up / low) - 2 * TOLERANCE / DB
-                    if self.f_range is not None:  # each plant's band through the prefilter's range of |F|
-                        g_lo, g_hi = _band(up, low, *self.f_range)
-                        e_rows = np.maximum(np.log(f / g_hi[None, :]), np.log(g_lo[None, :] / f))
-                        e = np.maximum(e, np.nanmax(e_rows, 0))
-                else:
-                    e_rows = f / sp.bound_magnitude(spec, self.w, problem.constants)[None, :] - 1.0 - TOLERANCE
-                    e = np.nanmax(e_rows, 0)
-            e = np.where(band & np.isfinite(e), e, -np.inf)
-            for j in _peaks(e, CUT_FREQUENCIES):
-                if rows.cut_parts.get(float(self.w[j]), 0) > MAX_CUTS_AT:
-                    continue
-                if spec.kind == "tracking":
-                    order = np.argsort(f[:, j])
-                    pick = np.unique(np.concatenate([order[:CUT_PAIRS], order[-CUT_PAIRS:]]))
-                    up, low = sp.tracking_bounds(spec, self.w[j : j + 1], problem.constants)
-                    part = _spread_rows(P[pick, j], H[j], float(up[0] / low[0]) * 10 ** (2 * TOLERANCE / 20))
-                    if self.f_range is not None:
-                        worst = np.argsort(e_rows[:, j])[::-1][:CUT_PLANTS]
-                        worst = worst[e_rows[worst, j] > 0]
-                        band = _band_rows(P[worst, j], H[j], *(float(g[0]) for g in _band(
-                            up, low, self.f_range[0][j : j + 1], self.f_range[1][j : j + 1])))
-                        part = tuple(np.concatenate([a, b]) for a, b in zip(part, band))
-                else:
-                    pick = np.argsort(e_rows[:, j])[::-1][:CUT_PLANTS]
-                    pick = pick[e_rows[pick, j] > 0]
-                    gamma = float(sp.bound_magnitude(spec, self.w[j : j + 1], problem.constants)[0]) * (1 + TOLERANCE)
-                    part = _magnitude_rows(spec.kind, P[pick, j], None if self.Pd is None else self.Pd[pick, j], H[j],
-                                           gamma)
-                rows.add(self.w[j], (*part, np.full(part[0].size, k)))
-                added += part[0].size
-        return added
-
-
-def _peaks(e: np.ndarray, n: int) -> np.ndarray:
-    """Indices of the ``n`` largest positive local maxima of ``e`` along frequency."""
-    left = np.concatenate([[-np.inf], e[:-1]])
-    right = np.concatenate([e[1:], [-np.inf]])
-    j = np.nonzero((e > 0) & (e >= left) & (e >= right))[0]
-    return j[np.argsort(e[j])[::-1][:n]]
