@@ -5,23 +5,29 @@ What is bounded
     objective; :attr:`LowerBound.value_db` in dB). The bound holds for every controller of the problem's
     ``[controller]`` structure whose corner frequencies lie in its ``box`` and whose dampings lie in its
     ``damping`` range, whatever its gain, and which passes the sampled certificate
-    (:func:`qftopt.verify.sampled.certify`; a proved design passes it too). It says nothing of other
+    (:func:`qftopt.verify.sampled.certify`; a proved design passes it too) with a prefilter of the problem's
+    ``[prefilter]`` structure (with a fixed ``dc_gain``: its corners in its box, its dampings in its range; the
+    tracking rows use that range of |F|). It says nothing of other
     structures: a design with a corner removed (as :mod:`.degenerate` returns) has another structure, with
-    a bound of its own. Other objectives get no bound ("unsupported").
+    a bound of its own. Other objectives, and a sampled controller (whose loop runs at G(j c tan(wT/2)) with a
+    hold, which neither the rows nor zero exclusion enclose), get no bound ("unsupported").
 
 The relaxation (each part is a condition that every certified design meets)
     * every spec at the design frequencies (their nearest check-grid points) for the template outline of
-      the check family (:mod:`.relaxation`), and the rows added where a candidate failed: a candidate of
+      the check family (:mod:`.relaxation`; tracking: the spread, and each plant's band through the
+      prefilter's range of |F|), and the rows added where a candidate failed: a candidate of
       the relaxation (a box's centre at its lowest gain) is checked on the whole check grid for a few
       dozen check plants, and the (plant, frequency) pairs where it fails join the relaxation (cuts);
     * closed-loop stability with a few plants of the check family (each model's nominal plant and the
       template's corners), by zero exclusion (:mod:`.instability`).
 
 How
-    Best-first branch and bound over boxes of (shape, gain) (:mod:`.bnb`). The search stops when the
-    lowest box bound is within TOLERANCE of the best point of the relaxation or of ``incumbent`` (a
-    certified design's objective), status "closed", or at the time budget, status "unfinished": the value
-    is then the lowest bound over the boxes still open, which is a valid bound all the same.
+    Best-first branch and bound over boxes of (shape, gain) (:mod:`.bnb`). The search closes (status "closed")
+    when the lowest box bound is within TOLERANCE of the best point of the relaxation or of ``incumbent`` (a
+    certified design's objective), or within GAP_SHARE of the gap to ``incumbent`` when that is larger (the
+    gap is then known to 1 % of itself); it ends "unfinished" at the time or box budget, or when it stalls
+    (the last half of its boxes raised the bound by less than STALL_SHARE of what was left): the value is then
+    the lowest bound over the boxes still open, which is a valid bound all the same.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from ..verify.verdict import BOUND_TIME
 from . import bnb
 from . import relaxation as rx
 from . import shapebox as sb
+from .cuts import Cuts
 from .instability import Instability
 from .structure import Layout
 
@@ -48,6 +55,11 @@ CUT_TESTS = 4  # the lowest boxes of a pass whose tested points are checked on t
 DENSE_PLANTS = 64  # plants of that check
 MAX_ROWS = 200_000  # rows of the relaxation, at most, before cuts stop
 SUPPORTED = ("hf_gain", "gain_at")
+GAP_SHARE = 0.01  # the search closes when the bound is within this share of the gap to a certified design's objective
+STALL_BOXES = 200  # boxes before the stall test applies
+STALL_SHARE = 0.05  # stalled: the last half of the boxes closed less than this share of what was left
+STALL_GAIN = 0.1 / rx.DB  # natural log (0.1 dB): the same, when nothing finite was left to close
+STOPPED = {"closed": "closed", "time": "time budget", "boxes": "box budget", "stalled": "stalled"}
 
 
 @dataclass
@@ -75,6 +87,8 @@ class LowerBound:
     structure: Structure | None = None
     stability_plants: int = 0  # plants whose closed-loop stability the relaxation asks (0: none could be tested)
     unstable_boxes: int = 0  # boxes left out because no controller in them is stable with one of those plants
+    stopped: str = "closed"  # why the search ended: "closed", "time", "boxes" (max_boxes) or "stalled"
+    note: str = ""  # what has no bound, when unsupported for another reason than the objective
 
     @property
     def value_db(self) -> float:
@@ -104,21 +118,21 @@ class LowerBound:
         (JSON has no infinity): -inf no finite bound, +inf (a closed bound) no design of the structure."""
         out = {"objective": self.objective, "status": self.status}
         if self.status == "unsupported":
-            return out
+            return out | ({"note": self.note} if self.note else {})
         out.update({"quantity": self.quantity, "value": _finite(self.value), "value_db": _finite(self.value_db),
                     "best_node_bound": self.status == "unfinished", "relaxation_db": _finite(rx.DB * self.relaxation),
                     "boxes": self.boxes, "open": self.open, "seconds": self.seconds, "frequencies": self.frequencies.size,
                     "plants": self.plants, "rows": self.rows, "stability_plants": self.stability_plants,
-                    "unstable_boxes": self.unstable_boxes})
+                    "unstable_boxes": self.unstable_boxes, "stopped": self.stopped})
         if objective is not None:
             out["gap_db"] = _finite(self.gap_db(objective))
         return out
 
     def describe(self) -> str:
         if self.status == "unsupported":
-            return f"no lower bound for minimize = {self.objective}"
+            return f"no lower bound for {self.note or f'minimize = {self.objective}'}"
         what = self.quantity
-        label = "" if self.status == "closed" else " (unfinished: the best node bound)"
+        label = "" if self.status == "closed" else f" (unfinished: the best node bound; {STOPPED[self.stopped]})"
         return (f"lower bound on {what}: {self.value_db:.2f} dB{label}; {self.boxes} boxes, {self.rows} (plant, "
                 f"frequency) rows at {self.frequencies.size} frequencies, {self.seconds:.1f} s")
 
@@ -151,9 +165,29 @@ def dense_rows(family: fam.PlantFamily, used: np.ndarray, stab: np.ndarray) -> n
     return np.union1d(pick, stab)
 
 
+def _tolerance(target: float, lowest: float) -> float:
+    """How close (natural log) the lowest box bound must come to the best known value to close the search:
+    TOLERANCE, or GAP_SHARE of the gap to a certified design's objective when that is larger."""
+    gap = target - lowest
+    return max(TOLERANCE, GAP_SHARE * gap) if np.isfinite(gap) else TOLERANCE
+
+
+def _stalled(history: list[tuple[int, float]], cap: float) -> bool:
+    """Whether the search's last half of boxes (at least STALL_BOXES in all) raised the lowest bound by less than
+    STALL_SHARE of what was left to ``cap`` at the half (by less than STALL_GAIN when that was not finite)."""
+    count, now = history[-1]
+    if count < STALL_BOXES:
+        return False
+    then = next(v for c, v in reversed(history) if c <= count // 2)
+    if now == then:  # both -inf too: doubling the boxes gave nothing
+        return True
+    left = cap - then
+    return bool(now - then < (STALL_SHARE * left if np.isfinite(left) else STALL_GAIN))
+
+
 def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | None = None,
                 frequencies: np.ndarray | None = None, progress=None, max_boxes: int | None = None,
-                family: fam.PlantFamily | None = None) -> LowerBound:
+                family: fam.PlantFamily | None = None, stall: bool = True) -> LowerBound:
     """A lower bound on the objective of every certified design of the problem's controller structure.
 
     Parameters
@@ -166,6 +200,9 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     progress : callable(str) for progress lines.
     max_boxes : stop after about this many boxes too (a budget that does not depend on the machine's load).
     family : the check family (:func:`qftopt.qft.family.build` at the check parameter points), when already built.
+    stall : stop early ("unfinished", ``stopped = "stalled"``) when doubling the boxes searched raised the bound by
+        less than STALL_SHARE of what is left (:func:`_stalled`), so a problem that will not close in the budget
+        does not take all of it.
 
     Returns
     -------
@@ -176,6 +213,8 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     st = problem.controller
     if obj not in SUPPORTED:
         return LowerBound(obj, -np.inf, "unsupported", structure=st)
+    if st.sampling is not None:  # the rows and zero exclusion are of a continuous loop, not of G(j c tan(wT/2))
+        return LowerBound(obj, -np.inf, "unsupported", structure=st, note="a sampled controller")
     w_ref = np.inf if obj == "hf_gain" else float(problem.objective.frequency)
     w = rx.check_points(problem, np.asarray(problem.grid.design if frequencies is None else frequencies, float))
     if family is None:
@@ -184,7 +223,7 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     block = Layout.of(st, problem.prefilter).controller
     stab = stability_rows(family, w)
     unstable = Instability(problem, family, stab, block, w_ref)
-    cuts = rx.Cuts(problem, family, dense_rows(family, rows.used, stab))
+    cuts = Cuts(problem, family, dense_rows(family, rows.used, stab))
     wc = cuts.w
 
     def passes(x: np.ndarray) -> bool:
@@ -196,26 +235,35 @@ def lower_bound(problem: Problem, seconds: float = BUDGET, incumbent: float | No
     target = np.inf if incumbent is None else float(incumbent)
     search = bnb.Search(rows, st, w_ref, unstable, passes)
     search.push(search.root_lo[None].copy(), search.root_hi[None].copy(), target)
-    last = t0
-    search.close(min(target, search.best) - TOLERANCE)
-    while search.heap and time.perf_counter() - t0 < seconds and (max_boxes is None or search.count < max_boxes):
+    last, history, stopped = t0, [(0, -np.inf)], "closed"
+    while search.heap:
+        cap = min(target, search.best)
+        if search.lowest() >= cap - _tolerance(target, search.lowest()):
+            break
+        if time.perf_counter() - t0 >= seconds:
+            stopped = "time"
+        elif max_boxes is not None and search.count >= max_boxes:
+            stopped = "boxes"
+        elif stall and _stalled(history, cap):
+            stopped = "stalled"
+        if stopped != "closed":
+            break
         lo, hi, tested = search.split(int(np.clip(WORK // max(rows.size, 1), 1, BATCH)))
         for x in tested[np.isfinite(tested[:, -1])][:CUT_TESTS]:  # a failing point adds the rows that exclude it
             passes(x)
         search.push(lo, hi, target)
-        search.close(min(target, search.best) - TOLERANCE)  # the best point may have moved below every box
+        history.append((search.count, search.lowest()))
         if progress and time.perf_counter() - last > 2.0:
             last = time.perf_counter()
             progress(f"lower bound: {search.count} boxes, {len(search.heap)} open, {search.pruned} unstable, "
                      f"lowest {rx.DB * search.lowest():.3f} dB, relaxation {rx.DB * search.best:.3f} dB")
-    closed = not search.heap
     cap = min(target, search.best) - TOLERANCE
     value = min(search.lowest(), cap) if np.isfinite(cap) else search.lowest()
-    if closed and not np.isfinite(cap):
+    if not search.heap and not np.isfinite(cap):
         value = search.best  # every box is empty or unbounded: +inf (no design) or -inf (no finite bound)
-    out = LowerBound(obj, float(value), "closed" if closed else "unfinished", search.best, search.point,
+    out = LowerBound(obj, float(value), "closed" if stopped == "closed" else "unfinished", search.best, search.point,
                      search.count, len(search.heap), time.perf_counter() - t0, rows.w, rows.used.size, rows.size, st,
-                     len(unstable.rows), search.pruned)
+                     len(unstable.rows), search.pruned, stopped)
     if progress:
         progress(out.describe())
     return out
