@@ -40,7 +40,8 @@ def solution_dict(problem: Problem, sol: Solution, starts: int | None = None, se
     out["certificate"] = sol.report.to_dict() if sol.report is not None else None
     out["binding"] = sol.binding
     out["solver"] = {"starts_requested": starts, "seed": seed, "timings": sol.timings, "starts": runs,
-                     "refuted_by_the_proof": sol.refuted}
+                     "refuted_by_the_proof": sol.refuted,
+                     "margin": sol.margin.to_dict() if sol.margin is not None else None, "margin_levels": sol.margins}
     return out
 
 

@@ -32,7 +32,7 @@ from .structure import Layout
 from .workingset import Multipliers, WorkingSet
 
 MARGIN_DB = 0.02  # NLP constraints hold with 0.02 dB to spare
-MARGIN = 2 * np.log(10 ** (MARGIN_DB / 20))  # the same in log-squared units
+TRACKING_SHARE = 0.05  # and a tracking constraint at most this fraction of the window between its bounds
 MAX_ROUNDS = 15
 MAX_FAILURES = 3  # a round that stops at IPOPT's iteration cap continues from its last iterate, this often in a row
 ADD_PER_SPEC = 8  # new plants per violated spec and round
@@ -41,6 +41,24 @@ DIVERGED = 0.25  # a round whose design destabilises this fraction of the family
 TRUST = 0.5  # log units: the trust region of the round after such a round (halved up to three times)
 NOISE_TOLERANCE = 2e-3  # log-squared units (0.009 dB): the noise peak between working points
 WARM_ROUNDS = True  # a round starts from the last converged round's primal and dual solution
+
+
+@dataclass(frozen=True)
+class Margin:
+    """What the NLP's constraints hold to spare, so that the dense certificate, which has none, passes between
+    working points: ``db`` (dB) on every spec, and on tracking at most ``share`` of the window between its bounds
+    (they close in on each other at low frequency, |T_U|, |T_L| -> 1)."""
+
+    db: float = MARGIN_DB
+    share: float = TRACKING_SHARE
+
+    @property
+    def log2(self) -> float:
+        """``db`` in the NLP's log-squared units."""
+        return 2 * np.log(10 ** (self.db / 20))
+
+    def to_dict(self) -> dict:
+        return {"db": self.db, "tracking_share": self.share}
 
 
 @dataclass
@@ -73,6 +91,7 @@ class StartResult:
     working_set: WorkingSet | None = None  # the loop's last working set, to resume it (:func:`resume`)
     added: PlantFamily | None = None  # the plants the loop appended to the screen, in their row order
     multipliers: Multipliers | None = None  # the last converged round's, to warm-start a resumed loop
+    margin: Margin = Margin()  # the NLP's margin of the last round
 
 
 def template_extremes(screen: Screen, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -174,11 +193,12 @@ def _working_rows(ws: WorkingSet, screen: Screen) -> np.ndarray:
 
 def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start: int = 0,
         x_ref: np.ndarray | None = None, progress=None, working_set: WorkingSet | None = None,
-        multipliers: Multipliers | None = None) -> StartResult:
+        multipliers: Multipliers | None = None, margin: Margin = Margin()) -> StartResult:
     """The exchange loop from ``x0`` until the screen finds no violation and no unstable loop.
 
     ``working_set``: the pairs to begin with (:func:`resume`), instead of :func:`initial_working_set`'s;
-    ``multipliers``: the dual solution at ``x0`` of a loop on that set, for the first round's warm start.
+    ``multipliers``: the dual solution at ``x0`` of a loop on that set, for the first round's warm start;
+    ``margin``: what the NLP's constraints hold to spare (:class:`Margin`).
     """
     t_start = time.perf_counter()
     size = screen.family.size
@@ -195,7 +215,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
     def result(status: str, binding: list[dict]) -> StartResult:
         added = subset(screen.family, np.arange(size, screen.family.size))
         return StartResult(start, status, x, nres.objective if nres else np.inf, rounds, binding,
-                           time.perf_counter() - t_start, ws, added, multipliers)
+                           time.perf_counter() - t_start, ws, added, multipliers, margin)
 
     fit_failure = None
     rounds: list[Round] = []
@@ -213,7 +233,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
         solved_pairs = ws.size
         blocks, keys = _blocks(problem, screen, ws, spread_k), ws.block_keys(noise_block, spread_k)
         warm = multipliers.warm(keys, blocks) if WARM_ROUNDS and multipliers is not None and trust is None else None
-        nres = nlp.solve(layout, blocks, x, obj.minimize, margin=MARGIN, frequency=obj.frequency, x_ref=x_ref,
+        nres = nlp.solve(layout, blocks, x, obj.minimize, margin=margin.log2, share=margin.share, frequency=obj.frequency, x_ref=x_ref,
                          warm=warm, trust=trust, fixed=fixed)
         multipliers = Multipliers(keys, nres) if nres.success else None
         x = nres.x
@@ -286,10 +306,10 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
 
 
 def resume(problem: Problem, layout: Layout, screen: Screen, r: StartResult, points: list[tuple[int | None, object]],
-           x_ref: np.ndarray | None = None, progress=None) -> StartResult:
+           x_ref: np.ndarray | None = None, progress=None, margin: Margin | None = None) -> StartResult:
     """Continue the exchange loop of ``r`` from its design and working set, with ``points`` added: pairs (spec index,
     :class:`qftopt.verify.boxsearch.BoxPoint`), e.g. the counterexamples of the interval proof (the exchange method
-    with an exact separation oracle). A spec index None is an unstable closed loop: the point's plant joins the
+    with an exact separation oracle); ``margin``: the NLP's (default: ``r``'s). A spec index None is an unstable closed loop: the point's plant joins the
     screen, and the working set of every stability and sensitivity spec at the point's frequency.
 
     The screen is left as it was; the result's ``added`` holds ``r``'s plants, then the points', then the new loop's.
@@ -306,7 +326,7 @@ def resume(problem: Problem, layout: Layout, screen: Screen, r: StartResult, poi
             for i in ks:
                 ws.add(i, [row], [max(p.frequency, float(screen.w[0]))])  # a real pole has frequency 0
         out = run(problem, layout, screen, r.x, start=r.start, x_ref=x_ref, progress=progress, working_set=ws,
-                  multipliers=r.multipliers)
+                  multipliers=r.multipliers, margin=r.margin if margin is None else margin)
         out.added = subset(screen.family, np.arange(size, screen.family.size))
     finally:
         screen.truncate(size)

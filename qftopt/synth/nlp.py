@@ -167,13 +167,14 @@ def objective_expr(layout: Layout, minimize: str, x, frequency: float | None, x_
 def solve(layout: Layout, blocks: list[SpecBlock], x0: np.ndarray, minimize: str, *, margin: float,
           frequency: float | None = None, x_ref: np.ndarray | None = None,
           warm: tuple[list[np.ndarray], np.ndarray] | None = None, trust: float | None = None,
-          fixed: slice | None = None) -> NLPResult:
+          fixed: slice | None = None, share: float = 0.05) -> NLPResult:
     """Solve the NLP on the working set in ``blocks`` from ``x0`` (warm start).
 
     Parameters
     ----------
     margin : constraints hold with this much to spare (log-squared units), so that the
         dense certificate, which has no margin, passes between working points.
+    share : a tracking constraint's margin is at most this fraction of the window between its bounds.
     warm : multipliers of the constraints (one array per block, in the order of the block's constraints, and
         of the bounds), e.g. a previous solve's for the pairs it shares with this one (:mod:`.exchange`); a
         block's array shorter than its constraints is padded with zeros at its end (new pairs).
@@ -185,7 +186,7 @@ def solve(layout: Layout, blocks: list[SpecBlock], x0: np.ndarray, minimize: str
     epigraph = minimize == "noise_effort"
     n = layout.size + int(epigraph)
     x = ca.MX.sym("x", n)
-    gg, ub = _constraints(layout, blocks, x, margin)
+    gg, ub = _constraints(layout, blocks, x, margin, share)
     lbx, ubx = layout.bounds()
     x0 = layout.clip(np.asarray(x0, dtype=float)[: layout.size])
     if trust is not None:
@@ -208,7 +209,7 @@ def solve(layout: Layout, blocks: list[SpecBlock], x0: np.ndarray, minimize: str
     return _run(x, obj, gg, args, options, sizes, t0)
 
 
-def _constraints(layout: Layout, blocks: list[SpecBlock], x, margin: float):
+def _constraints(layout: Layout, blocks: list[SpecBlock], x, margin: float, share: float):
     """All working-pair constraints as one vector, and their upper bounds per block."""
     g, ub = [], []
     fns = iter(mapped(layout, [b for b in blocks if b.n]))  # in block order
@@ -218,7 +219,7 @@ def _constraints(layout: Layout, blocks: list[SpecBlock], x, margin: float):
             continue
         gk = next(fns)(x if b.noise_objective else x[: layout.size], ca.DM(b.data))  # the epigraph variable is last
         g.append(ca.vec(gk))
-        ub.append(np.zeros(gk.numel()) if b.noise_objective else -_margins(b, margin))
+        ub.append(np.zeros(gk.numel()) if b.noise_objective else -_margins(b, margin, share))
     for block in (layout.controller, layout.prefilter):  # linear bounds on lim s^r G(s)
         if block.structure.max_hf_gain is not None:
             g.append(block.log_hf_gain(x) - np.log(block.structure.max_hf_gain))
@@ -248,17 +249,17 @@ def rows_per_pair(b: SpecBlock) -> int:
     return 2 if b.kind in ("tracking", "spread") and not b.noise_objective else 1
 
 
-def _margins(b: SpecBlock, margin: float) -> np.ndarray:
+def _margins(b: SpecBlock, margin: float, share: float) -> np.ndarray:
     """Per-constraint margins in the order of ``ca.vec`` of the mapped output.
 
     Tracking bounds close in on each other at low frequency (|T_U|, |T_L| -> 1), so the
-    margin there is at most 5 % of the gap between them.
+    margin there is at most ``share`` of the gap between them.
     """
     if b.kind in ("nyquist", "side"):
         return np.zeros(b.n)
     if rows_per_pair(b) == 1:
         return np.full(b.n, margin)
-    m = np.minimum(margin, 0.05 * (b.data[Row.UPPER] - b.data[Row.LOWER]))
+    m = np.minimum(margin, share * (b.data[Row.UPPER] - b.data[Row.LOWER]))
     return np.repeat(m, 2)
 
 

@@ -29,7 +29,7 @@ from ..problem.model import Problem
 from ..qft import family as fam
 from ..verify import verdict
 from ..verify.sampled import Report, certify
-from . import degenerate, exchange
+from . import degenerate, exchange, margins
 from . import incumbent as inc
 from .frequencies import spec_edges
 from .lowerbound import LowerBound, lower_bound
@@ -58,6 +58,12 @@ class Solution:
     reason: str = ""  # why not converged, e.g. "locally infeasible from 4 starts"
     refuted: int = 0  # designs that passed the sampled check and that the interval proof refuted
     lower_bound: LowerBound | None = None  # on the objective of the design's structure (None: not computed)
+    margins: list[dict] = field(default_factory=list)  # the margin continuation's levels (:mod:`.margins`)
+
+    @property
+    def margin(self) -> exchange.Margin | None:
+        """The NLP's margin of the design returned (None without one)."""
+        return None if self.design is None else self.best.margin
 
     @property
     def ok(self) -> bool:
@@ -171,16 +177,20 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
             t1 = time.perf_counter()
             work = _resolve_degenerate(problem, layout, screen, sol, progress)
             timings["degenerate"] = timings.get("degenerate", 0.0) + time.perf_counter() - t1
-        stands = _prove(*work, screen, sol, budget, x_ref, progress)
-        refuted += sol.refuted
-        if not stands:
-            binding, report = sol.binding, sol.report
-            continue
-        got = inc.stood_rank(problem, layout, sol.best, sol.resolved)
-        if inc.better(got, best_rank):
-            if progress and best is not None:
-                progress(f"{_name(r)}: a better design stands; it replaces the incumbent")
-            best, best_rank, best_problem = sol, got, work[0]
+        # the smallest margin's design first: only the design returned is proved, the next level on a refutation
+        for lv in reversed(_levels(*work, screen, sol, x_ref, progress, ref_point)):
+            if not inc.better(inc.stood_rank(problem, layout, lv.best, lv.resolved), best_rank):
+                break
+            stands = _prove(*work, screen, lv, budget, x_ref, progress)
+            refuted += lv.refuted
+            if not stands:
+                binding, report = lv.binding, lv.report
+                continue
+            got = inc.stood_rank(problem, layout, lv.best, lv.resolved)
+            if inc.better(got, best_rank):
+                if progress and best is not None:
+                    progress(f"{_name(r)}: a better design stands; it replaces the incumbent")
+                best, best_rank, best_problem = lv, got, work[0]
     if best is not None:
         best.refuted = refuted
         _bound(best_problem, best, bound_time, progress)
@@ -194,6 +204,33 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         reason = f"the interval proof refuted {refuted} designs that passed the sampled check"
     return Solution(verdict.NOT_CONVERGED, None, report, results, timings, binding=binding or failed.binding,
                     reason=reason, refuted=refuted)
+
+
+def _levels(problem: Problem, layout: Layout, screen: Screen, sol: Solution, x_ref, progress,
+            ref: np.ndarray | None) -> list[Solution]:
+    """``sol`` (verified), then the design of each level of the margin continuation that was kept
+    (:func:`.margins.continuation`), best last; every one records the levels tried (``margins``). ``ref``: the
+    [reference]'s point, for the changes."""
+    def check(r: exchange.StartResult):
+        design = _design(problem, layout, r)
+        report = certify(problem, design, family=sol.family, store=sol.responses)
+        spread_note(problem, design, sol.responses, report)
+        return design, report
+
+    t1 = time.perf_counter()
+    levels = margins.continuation(problem, layout, screen, sol.best, check, x_ref, progress)
+    sol.timings["margins"] = sol.timings.get("margins", 0.0) + time.perf_counter() - t1
+    sol.margins = [{**sol.best.margin.to_dict(), "status": "kept", "objective": float(sol.best.objective),
+                    "seconds": 0.0}] + [lv.to_dict() for lv in levels]
+    out = [sol]
+    for lv in levels:
+        if lv.status == "kept":
+            r = lv.result
+            out.append(dataclasses.replace(sol, design=lv.design, report=lv.report, best=r,
+                                           degenerate=layout.at_box_edge(r.x[: layout.size]),
+                                           changes=layout.changes(r.x[: layout.size], ref) if sol.changes
+                                           and not sol.resolved else sol.changes))
+    return out
 
 
 def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budget: dict, x_ref, progress) -> bool:
