@@ -136,3 +136,17 @@ def test_the_lower_bound_holds_below_the_scan_design_and_closes_near_it(ridge):
     assert lb.status == "closed"
     assert lb.value <= objective
     assert DB * lb.value >= DB * objective - 0.1
+
+
+def test_the_margin_continuation_ends_on_the_ridge(ridge):
+    """At the default 0.02 dB margin the cold solve stops 0.03 dB above the scan's edge design; re-solved with the
+    margins shrunk (0.002 dB, then the certificate's tolerance), it ends within 0.01 dB of it, certified, and
+    states the smaller margin it used."""
+    from qftopt.studies.designfile import solution_dict
+    from qftopt.synth.exchange import MARGIN_DB
+
+    problem, _, objective = ridge
+    sol = qftopt.solve(problem, prove_time=None, bound_time=None)
+    assert sol.ok and certify(problem, sol.design).ok
+    assert DB * np.log(sol.design.controller.gain) <= DB * objective + 0.01
+    assert solution_dict(problem, sol)["solver"]["margin"]["db"] < MARGIN_DB
