@@ -7,8 +7,10 @@ wall time, and the fraction of single starts that pass the screen.
 
 Each solve runs in this process with the CLI's defaults otherwise (seed 0, 2 worker processes).
 
-``--optimality`` (issue 17) prints instead, per problem with a bounded objective: the default solve's
-objective, the lower bound that solve computes (``bound_time``, :func:`qftopt.synth.lowerbound.lower_bound` with
+``--optimality`` (issue 17) prints instead, per problem with a bounded objective: the default solve's status and
+objective, the NLP margin of its design and the margin continuation's levels (:mod:`qftopt.synth.margins`: the
+objective of each level kept, or why not) with their seconds, the seconds of the reduced structures' solves
+(:mod:`qftopt.synth.reduced`), the lower bound that solve computes (``bound_time``, :func:`qftopt.synth.lowerbound.lower_bound` with
 that objective as the incumbent, "unfinished" when the budget ends first) and the gap; then the richer structures, one more real
 zero and real pole on the controller and, separately, on the prefilter (the relative degree unchanged, so
 the objective stays comparable), solved at default flags cold and warm from the bundled design (embedded
@@ -87,15 +89,22 @@ def _objective_db(sol) -> str:
     return f"{DB * sol.best.objective:.3f}" if sol.ok else sol.status
 
 
+def _levels(sol) -> str:
+    """The margin continuation's levels: margin dB: objective dB (or the level's status when not kept)."""
+    return "; ".join(f"{m['db']:.2g}: " + (f"{DB * m['objective']:.3f}" if m["status"] == "kept" else m["status"])
+                     for m in sol.margins)
+
+
 def optimality(names: list[str], bound_seconds: float) -> None:
-    print("| problem | objective dB | lower bound dB | bound status | gap dB | wall s (solve, bound) | load |")
-    print("|---|---:|---:|---|---:|---:|---|")
+    print("| problem | status | objective dB | margin dB used | levels (margin dB: objective dB) | margins s | "
+          "reduced s | lower bound dB | bound status | gap dB | wall s (solve, bound) | load |")
+    print("|---|---|---:|---:|---|---:|---:|---:|---|---:|---:|---|")
     solved = {}
     for name in names:
         problem = dataclasses.replace(pb.load(ROOT / "problems" / f"{name}.toml"), reference=None)
         t0 = time.perf_counter()
         # solve's own bound: of the structure the design has (a design with corners removed at the box edge has its own)
-        sol = solve(problem, jobs=2, bound_time=bound_seconds)
+        sol = solve(problem, jobs=2, bound_time=bound_seconds, reduced=True)
         t1 = time.perf_counter()
         solved[name] = (problem, sol)
         if not sol.ok:
@@ -105,8 +114,10 @@ def optimality(names: list[str], bound_seconds: float) -> None:
         gap = "" if lb.status == "unsupported" else f"{lb.gap_db(sol.best.objective):.3f}"
         value = "" if lb.status == "unsupported" else f"{lb.value_db:.3f}"
         bound_s = sol.timings.get("bound", 0.0)
-        print(f"| {name} | {_objective_db(sol)} | {value} | {lb.status} | {gap} | {t1 - t0 - bound_s:.1f}, "
-              f"{bound_s:.1f} | {_load()} |", flush=True)
+        t = sol.timings
+        print(f"| {name} | {sol.status} | {_objective_db(sol)} | {sol.margin.db:.2g} | {_levels(sol)} | "
+              f"{t.get('margins', 0.0):.1f} | {t.get('reduced', 0.0):.1f} | {value} | {lb.status} | {gap} | "
+              f"{t1 - t0 - bound_s:.1f}, {bound_s:.1f} | {_load()} |", flush=True)
     print()
     print("| problem | structure | bundled dB | cold dB | warm from bundled dB | never worse (warm, cold) | load |")
     print("|---|---|---:|---:|---:|---|---|")
@@ -116,7 +127,7 @@ def optimality(names: list[str], bound_seconds: float) -> None:
             continue
         for which in ("controller", "prefilter"):
             rich = richer(problem, which)
-            cold = solve(rich, jobs=2)
+            cold = solve(rich, jobs=2, reduced=True)
             warm = solve(rich, jobs=2, initial=sol.design)
             ok = [r.ok and DB * (r.best.objective - sol.best.objective) <= WORSE_DB for r in (warm, cold)]
             print(f"| {name} | {which} +1 zero +1 pole | {_objective_db(sol)} | {_objective_db(cold)} | "
@@ -144,7 +155,7 @@ def main() -> None:
     for name, problem in variants(args.problems.split(",")):
         for n in counts if "," not in name else variant_counts:
             t0 = time.perf_counter()
-            sol = solve(problem, starts=n, seed=0, jobs=2, prove_time=args.prove_time)
+            sol = solve(problem, starts=n, seed=0, jobs=2, prove_time=args.prove_time, reduced=True)
             wall = time.perf_counter() - t0
             ok = sum(r.status == "screened" for r in sol.starts)
             print(f"| {name} | {n} | {sol.status} | {objective_text(problem, sol)} | {wall:.1f} | "

@@ -75,7 +75,8 @@ def _design(problem: Problem, design: Design | str | Path) -> Design:
 
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initial: Design | None = None,
-          progress=None, prove_time: float | None = PROVE_TIME, bound_time: float | None = BOUND_TIME) -> Solution:
+          progress=None, prove_time: float | None = PROVE_TIME, bound_time: float | None = BOUND_TIME,
+          reduced: bool = True) -> Solution:
     """Synthesise, verify and prove a controller and prefilter (``qftopt solve``).
 
     Parameters
@@ -92,6 +93,9 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initi
     bound_time : seconds for the lower bound on the objective (``hf_gain``: k_hf; ``gain_at``: |G(jw)|) over
         every certified design of the returned design's structure, and so the gap; an unfinished bound is the
         best node bound. None or 0: no bound.
+    reduced : without ``initial``, first solve the structures with one real zero and one real pole fewer on
+        the controller or the prefilter (no proof, no bound) and start from their best design too, so that a
+        richer structure never ends worse than those (:mod:`qftopt.synth.reduced`); False skips them.
 
     Returns
     -------
@@ -113,7 +117,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initi
     if bound_time is not None and not bound_time >= 0:
         raise ProblemError("bound_time", "must be a non-negative number of seconds")
     return _solve(problem, starts=int(starts), seed=int(seed), jobs=int(jobs), progress=progress, initial=initial,
-                  prove_time=prove_time, bound_time=bound_time)
+                  prove_time=prove_time, bound_time=bound_time, reduced=bool(reduced))
 
 
 def certify(problem: Problem, design: Design | str | Path = "reference", prove_time: float | None = None,

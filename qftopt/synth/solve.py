@@ -33,6 +33,7 @@ from . import degenerate, exchange, margins
 from . import incumbent as inc
 from .frequencies import spec_edges
 from .lowerbound import LowerBound, lower_bound
+from .reduced import reduced_start
 from .screen import Screen
 from .start import design_point, initial_points, reference_point
 from .structure import Layout
@@ -98,7 +99,7 @@ def _run_start(s: dict, i: int) -> exchange.StartResult:
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progress=None,
           initial: Design | None = None, prove_time: float | None = verdict.PROVE_TIME,
-          bound_time: float | None = None) -> Solution:
+          bound_time: float | None = None, reduced: bool = False) -> Solution:
     """Synthesise a controller and prefilter for ``problem``, verify it and prove it.
 
     Parameters
@@ -117,6 +118,10 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         (:func:`.lowerbound.lower_bound`, with the design as its incumbent); past it the best node bound is
         kept, labelled "unfinished". None or 0 (the default here, so that the studies' many solves take no
         bound): no bound. :func:`qftopt.api.solve` and ``qftopt solve`` ask for ``verdict.BOUND_TIME``.
+    reduced : without ``initial``, first solve the structures with one real zero and pole fewer on a block
+        (:mod:`.reduced`, no proof, no bound) and start from the best of their designs too, so that a richer
+        structure never ends worse than those. False here (the studies' many solves), True in
+        :func:`qftopt.api.solve` and ``qftopt solve``.
     """
     t0 = time.perf_counter()
     layout = Layout.of(problem.controller, problem.prefilter)
@@ -128,8 +133,13 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         raise ProblemError("reference", "nearest_reference needs a [reference] with the structure of "
                                         "[controller] and [prefilter]")
     x_init = None if initial is None else design_point(layout, initial)
-    x0, stage = initial_points(problem, layout, screen, max(1, starts), seed, x_ref=ref_point, progress=progress,
-                               initial=x_init, jobs=jobs)
+    extra, t_reduced = 0, 0.0
+    if reduced and x_init is None:
+        t1 = time.perf_counter()
+        x_init = reduced_start(problem, layout, solve, starts, seed, jobs, progress)
+        extra, t_reduced = int(x_init is not None), time.perf_counter() - t1
+    x0, stage = initial_points(problem, layout, screen, max(1, starts) + extra, seed, x_ref=ref_point,
+                               progress=progress, initial=x_init, jobs=jobs)
     t_setup = time.perf_counter() - t0
     if not x0:
         why = f"none of {stage.shapes} shapes of the controller structure has a stable nominal loop that clears the QFT bounds"
@@ -145,6 +155,8 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     results = parallel.pmap(_run_start, state, len(x0), jobs)
     t_search = time.perf_counter() - t0 - t_setup
     timings = {"setup": t_setup, "search": t_search, "certify": 0.0, "prove": 0.0}
+    if reduced and initial is None:
+        timings["reduced"] = t_reduced  # part of the setup
     # with hf_gain, a corner at the box's top edge lowers k_hf without a better loop: such candidates
     # (resolved below) come after the others (:func:`.incumbent.rank`); a warm start's own design is one more
     candidates = [r for r in results if r.status == "screened"]
