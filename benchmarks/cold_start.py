@@ -91,7 +91,7 @@ def _objective_db(sol) -> str:
 
 def _levels(sol) -> str:
     """The margin continuation's levels: margin dB: objective dB (or the level's status when not kept)."""
-    return "; ".join(f"{m['db']:.2g}: " + (f"{DB * m['objective']:.3f}" if m["status"] == "kept" else m["status"])
+    return "; ".join(("given" if m["db"] is None else f"{m['db']:.2g}") + ": " + (f"{DB * m['objective']:.3f}" if m["status"] == "kept" else m["status"])
                      for m in sol.margins)
 
 
@@ -114,8 +114,8 @@ def optimality(names: list[str], bound_seconds: float) -> None:
         gap = "" if lb.status == "unsupported" else f"{lb.gap_db(sol.best.objective):.3f}"
         value = "" if lb.status == "unsupported" else f"{lb.value_db:.3f}"
         bound_s = sol.timings.get("bound", 0.0)
-        t = sol.timings
-        print(f"| {name} | {sol.status} | {_objective_db(sol)} | {sol.margin.db:.2g} | {_levels(sol)} | "
+        t, used = sol.timings, "given" if sol.margin is None else f"{sol.margin.db:.2g}"
+        print(f"| {name} | {sol.status} | {_objective_db(sol)} | {used} | {_levels(sol)} | "
               f"{t.get('margins', 0.0):.1f} | {t.get('reduced', 0.0):.1f} | {value} | {lb.status} | {gap} | "
               f"{t1 - t0 - bound_s:.1f}, {bound_s:.1f} | {_load()} |", flush=True)
     print()

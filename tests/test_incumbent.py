@@ -150,3 +150,19 @@ def test_the_margin_continuation_ends_on_the_ridge(ridge):
     assert sol.ok and certify(problem, sol.design).ok
     assert DB * np.log(sol.design.controller.gain) <= DB * objective + 0.01
     assert solution_dict(problem, sol)["solver"]["margin"]["db"] < MARGIN_DB
+
+
+def test_a_richer_structure_never_ends_worse(ridge):
+    """One more real zero and real pole on the controller contains the ridge's PI: the richer solve (reduced
+    structures first, the API's default) ends certified and within 0.01 dB of the scan's edge design, or below
+    it. (Cold from its own global stage alone, at two starts, it ends at k_hf 12.3 dB, 16 dB above.)"""
+    import dataclasses
+
+    problem, _, objective = ridge
+    st = problem.controller
+    rich = dataclasses.replace(problem, controller=dataclasses.replace(st, real_zeros=st.real_zeros + 1,
+                                                                       real_poles=st.real_poles + 1))
+    sol = qftopt.solve(rich, starts=2, jobs=1, prove_time=None, bound_time=None)
+    assert sol.ok and certify(rich, sol.design).ok
+    assert sol.design.controller.zeros.size == 2 and sol.design.controller.poles.size == 2  # the richer structure
+    assert DB * np.log(sol.design.controller.gain) <= DB * objective + 0.01

@@ -95,7 +95,8 @@ def run(args) -> int:
         if sol.gap_line():
             print(f"  {sol.gap_line()}")
         m = sol.margin
-        print(f"  NLP margin {m.db:.2g} dB (tracking: at most {100 * m.share:.2g} % of its window)")
+        print("  NLP margin: none (the initial design, not re-solved)" if m is None else
+              f"  NLP margin {m.db:.2g} dB (tracking: at most {100 * m.share:.2g} % of its window)")
         if sol.resolved:
             print(f"  resolved: {', '.join(sol.resolved['removed'])} at the search-box edge removed and re-solved "
                   f"(objective before {sol.resolved['objective_before']:.6g}, relative degree before "

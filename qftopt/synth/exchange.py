@@ -91,7 +91,7 @@ class StartResult:
     working_set: WorkingSet | None = None  # the loop's last working set, to resume it (:func:`resume`)
     added: PlantFamily | None = None  # the plants the loop appended to the screen, in their row order
     multipliers: Multipliers | None = None  # the last converged round's, to warm-start a resumed loop
-    margin: Margin = Margin()  # the NLP's margin of the last round
+    margin: Margin | None = Margin()  # the NLP's margin of the last round; None: a design given, not solved for
 
 
 def template_extremes(screen: Screen, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -326,7 +326,7 @@ def resume(problem: Problem, layout: Layout, screen: Screen, r: StartResult, poi
             for i in ks:
                 ws.add(i, [row], [max(p.frequency, float(screen.w[0]))])  # a real pole has frequency 0
         out = run(problem, layout, screen, r.x, start=r.start, x_ref=x_ref, progress=progress, working_set=ws,
-                  multipliers=r.multipliers, margin=r.margin if margin is None else margin)
+                  multipliers=r.multipliers, margin=margin or r.margin or Margin())
         out.added = subset(screen.family, np.arange(size, screen.family.size))
     finally:
         screen.truncate(size)

@@ -33,13 +33,14 @@ def better(a: tuple[bool, float], b: tuple[bool, float] | None) -> bool:
 
 
 def initial_candidate(problem: Problem, layout: Layout, x_init: np.ndarray, first: exchange.StartResult,
-                      x_ref: np.ndarray | None) -> exchange.StartResult:
+                      x_ref: np.ndarray | None, margin: exchange.Margin | None = None) -> exchange.StartResult:
     """The warm start's own design as a candidate (start -1), with the working set and box plants of ``first``,
-    the exchange loop that began from it (so that a refutation of the design resumes from those)."""
+    the exchange loop that began from it (so that a refutation of the design resumes from those). ``margin``: the
+    NLP margin the design was solved with (None: a design given)."""
     obj = problem.objective
     value = float(nlp.objective_expr(layout, obj.minimize, x_init, obj.frequency, x_ref))
     return exchange.StartResult(-1, "screened", np.asarray(x_init, dtype=float), value, [], [], 0.0,
-                                first.working_set, first.added)
+                                first.working_set, first.added, margin=margin)
 
 
 def stood_rank(problem: Problem, layout: Layout, r: exchange.StartResult, resolved: dict) -> tuple[bool, float]:

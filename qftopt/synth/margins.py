@@ -5,8 +5,8 @@ The exchange loop's NLP holds every constraint MARGIN_DB (0.02 dB) to spare, and
 working points. On a narrow feasible ridge those margins decide where the design ends. From a certified
 design, the loop is resumed (its working set, screen plants and multipliers) at each level of LEVELS in turn,
 the margins shrinking geometrically down to the certificate's own tolerance; a level's design is kept only if
-it passes the screen and the sampled certificate and is better than the last level kept
-(:func:`.incumbent.rank`). The caller proves only the best level kept, and falls back to the next on a
+it passes the screen and the sampled certificate and is better than the level before (:func:`.incumbent.rank`),
+and the continuation stops at the first level not kept. The caller proves only the best level kept, and falls back to the next on a
 refutation (:mod:`.solve`).
 """
 
@@ -51,15 +51,16 @@ class Level:
 def continuation(problem: Problem, layout: Layout, screen: Screen, r: exchange.StartResult,
                  check: Callable[[exchange.StartResult], tuple[Design, Report]], x_ref: np.ndarray | None = None,
                  progress=None) -> list[Level]:
-    """Every level of LEVELS with a margin below ``r``'s, each resumed from the last level kept (first ``r``,
-    a result that passed the sampled check). ``check`` maps a screened result to its design and certificate.
+    """The levels of LEVELS with a margin below ``r``'s (every level for a design given, margin None), each
+    resumed from the one before (first ``r``, a result that passed the sampled check), up to the first level not
+    kept. ``check`` maps a screened result to its design and certificate.
 
-    Returns the levels in order, kept or not; the last kept is the best.
+    Returns the levels tried, in order; the last kept is the best.
     """
     out = []
     last = r
     for margin in LEVELS:
-        if margin.db >= last.margin.db and margin.share >= last.margin.share:
+        if last.margin is not None and margin.db >= last.margin.db and margin.share >= last.margin.share:
             continue
         t0 = time.perf_counter()
         got = exchange.resume(problem, layout, screen, last, [], x_ref, progress, margin=margin)
@@ -78,4 +79,6 @@ def continuation(problem: Problem, layout: Layout, screen: Screen, r: exchange.S
         if progress:
             progress(f"margin {margin.db:.2g} dB (tracking {100 * margin.share:.2g} % of the window): "
                      f"{level.status}, objective {level.objective:.6g} ({level.seconds:.1f} s)")
+        if level.status != "kept":
+            break  # a smaller margin from the same design fares no better
     return out

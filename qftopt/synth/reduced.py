@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import ProblemError
 from ..problem.model import Problem
+from .exchange import Margin
 from .start import design_point
 from .structure import Layout
 
@@ -36,10 +37,10 @@ def reductions(problem: Problem) -> list[Problem]:
 
 
 def reduced_start(problem: Problem, layout: Layout, solve: Callable, starts: int, seed: int, jobs: int,
-                  progress=None) -> np.ndarray | None:
+                  progress=None) -> tuple[np.ndarray, Margin] | None:
     """The best verified design of :func:`reductions` (``solve``: :func:`.solve.solve`), embedded in
-    ``layout`` (the problem's), or None (no reduction, none verified, or one that does not embed: e.g. a design
-    whose corners at the box edge were removed)."""
+    ``layout`` (the problem's), with the NLP margin it was solved at; None if there is no reduction, none is
+    verified, or none embeds (e.g. a design whose corners at the box edge were removed)."""
     best = None
     for smaller in reductions(problem):
         tag = "/".join(f"{w} z{getattr(smaller, w).real_zeros} p{getattr(smaller, w).real_poles}"
@@ -55,5 +56,5 @@ def reduced_start(problem: Problem, layout: Layout, solve: Callable, starts: int
             progress(f"the structure {tag}: {sol.describe()}"
                      + ("" if x is None else f", objective {sol.best.objective:.6g}: one more start"))
         if x is not None and (best is None or sol.best.objective < best[0]):
-            best = (sol.best.objective, x)
-    return None if best is None else best[1]
+            best = (sol.best.objective, x, sol.margin)
+    return None if best is None else best[1:]

@@ -63,7 +63,7 @@ class Solution:
 
     @property
     def margin(self) -> exchange.Margin | None:
-        """The NLP's margin of the design returned (None without one)."""
+        """The NLP's margin of the design returned (None without a design, or for a design given: ``initial``)."""
         return None if self.design is None else self.best.margin
 
     @property
@@ -133,11 +133,13 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         raise ProblemError("reference", "nearest_reference needs a [reference] with the structure of "
                                         "[controller] and [prefilter]")
     x_init = None if initial is None else design_point(layout, initial)
-    extra, t_reduced = 0, 0.0
+    extra, t_reduced, init_margin = 0, 0.0, None  # the margin of a design given: none
     if reduced and x_init is None:
         t1 = time.perf_counter()
-        x_init = reduced_start(problem, layout, solve, starts, seed, jobs, progress)
-        extra, t_reduced = int(x_init is not None), time.perf_counter() - t1
+        got = reduced_start(problem, layout, solve, starts, seed, jobs, progress)
+        if got is not None:
+            (x_init, init_margin), extra = got, 1
+        t_reduced = time.perf_counter() - t1
     x0, stage = initial_points(problem, layout, screen, max(1, starts) + extra, seed, x_ref=ref_point,
                                progress=progress, initial=x_init, jobs=jobs)
     t_setup = time.perf_counter() - t0
@@ -161,7 +163,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     # (resolved below) come after the others (:func:`.incumbent.rank`); a warm start's own design is one more
     candidates = [r for r in results if r.status == "screened"]
     if x_init is not None:
-        candidates.append(inc.initial_candidate(problem, layout, x_init, results[0], x_ref))
+        candidates.append(inc.initial_candidate(problem, layout, x_init, results[0], x_ref, init_margin))
     candidates.sort(key=lambda r: (*inc.rank(problem, layout, r.x, r.objective), r.start))
     report, binding, refuted = None, [], 0
     store = screen.check_grid(np.asarray(problem.grid.check, dtype=float), family.size)  # no plant evaluated twice
@@ -232,8 +234,9 @@ def _levels(problem: Problem, layout: Layout, screen: Screen, sol: Solution, x_r
     t1 = time.perf_counter()
     levels = margins.continuation(problem, layout, screen, sol.best, check, x_ref, progress)
     sol.timings["margins"] = sol.timings.get("margins", 0.0) + time.perf_counter() - t1
-    sol.margins = [{**sol.best.margin.to_dict(), "status": "kept", "objective": float(sol.best.objective),
-                    "seconds": 0.0}] + [lv.to_dict() for lv in levels]
+    first = {"db": None, "tracking_share": None} if sol.best.margin is None else sol.best.margin.to_dict()
+    sol.margins = [{**first, "status": "kept", "objective": float(sol.best.objective), "seconds": 0.0}] + [
+        lv.to_dict() for lv in levels]
     out = [sol]
     for lv in levels:
         if lv.status == "kept":
