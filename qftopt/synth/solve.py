@@ -9,7 +9,10 @@ proof (:mod:`qftopt.verify.rigorous`) then runs on it within a budget: a counter
 working set and the exchange loop goes on (an exact separation oracle), so the design returned is proved,
 or verified with the proof's unresolved fractions. The candidates (every start's screened result, and a warm
 start's own design) are examined best first, and the design that stands replaces the incumbent only if it is
-better (:mod:`.incumbent`): a warm start from a certified design never ends worse than it. Last, a lower
+better (:mod:`.incumbent`): a warm start from a certified design never ends worse than it. A design that
+passes the sampled check is first re-solved with the NLP's margins shrunk (:mod:`.margins`), and only the best
+level kept is proved (the next level on a refutation). With ``reduced``, the structures one real zero and pole
+smaller are solved first and their design is one more start (:mod:`.reduced`). Last, a lower
 bound on the objective over every certified design of the design's structure (:mod:`.lowerbound`) within
 its own budget gives the gap.
 """
@@ -191,7 +194,8 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
             t1 = time.perf_counter()
             work = _resolve_degenerate(problem, layout, screen, sol, progress)
             timings["degenerate"] = timings.get("degenerate", 0.0) + time.perf_counter() - t1
-        # the smallest margin's design first: only the design returned is proved, the next level on a refutation
+        # the smallest margin's design first: only the design returned is proved, and the next level only when a
+        # refutation of it could not be answered (a counterexample that was answered would refute the next too)
         for lv in reversed(_levels(*work, screen, sol, x_ref, progress, ref_point)):
             if not inc.better(inc.stood_rank(problem, layout, lv.best, lv.resolved), best_rank):
                 break
@@ -205,6 +209,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
                 if progress and best is not None:
                     progress(f"{_name(r)}: a better design stands; it replaces the incumbent")
                 best, best_rank, best_problem = lv, got, work[0]
+            break
     if best is not None:
         best.refuted = refuted
         _bound(best_problem, best, bound_time, progress)
