@@ -26,7 +26,7 @@ from . import incumbent as inc
 from .screen import Screen
 from .structure import Layout
 
-CERTIFICATE_DB = 20 * np.log10(1 + TOLERANCE)  # the sampled certificate's tolerance on a magnitude spec, in dB
+CERTIFICATE_DB = float(20 * np.log10(1 + TOLERANCE))  # the sampled certificate's tolerance on a magnitude spec, in dB
 LEVELS = (exchange.Margin(0.002, 0.005), exchange.Margin(CERTIFICATE_DB, 0.0005))  # after the default's
 
 
