@@ -95,7 +95,9 @@ def _levels(sol) -> str:
                      for m in sol.margins)
 
 
-def optimality(names: list[str], bound_seconds: float) -> None:
+def optimality(names: list[str], bound_seconds: float, prove_time: float | None = None) -> None:
+    """The two tables of ``--optimality``; ``prove_time``: of every solve (None: solve's default)."""
+    proof = {} if prove_time is None else {"prove_time": prove_time}
     print("| problem | status | objective dB | margin dB used | levels (margin dB: objective dB) | margins s | "
           "reduced s | lower bound dB | bound status | gap dB | wall s (solve, bound) | load |")
     print("|---|---|---:|---:|---|---:|---:|---:|---|---:|---:|---|")
@@ -104,7 +106,7 @@ def optimality(names: list[str], bound_seconds: float) -> None:
         problem = dataclasses.replace(pb.load(ROOT / "problems" / f"{name}.toml"), reference=None)
         t0 = time.perf_counter()
         # solve's own bound: of the structure the design has (a design with corners removed at the box edge has its own)
-        sol = solve(problem, jobs=2, bound_time=bound_seconds, reduced=True)
+        sol = solve(problem, jobs=2, bound_time=bound_seconds, reduced=True, **proof)
         t1 = time.perf_counter()
         solved[name] = (problem, sol)
         if not sol.ok:
@@ -127,8 +129,8 @@ def optimality(names: list[str], bound_seconds: float) -> None:
             continue
         for which in ("controller", "prefilter"):
             rich = richer(problem, which)
-            cold = solve(rich, jobs=2, reduced=True)
-            warm = solve(rich, jobs=2, initial=sol.design)
+            cold = solve(rich, jobs=2, reduced=True, **proof)
+            warm = solve(rich, jobs=2, initial=sol.design, **proof)
             ok = [r.ok and DB * (r.best.objective - sol.best.objective) <= WORSE_DB for r in (warm, cold)]
             print(f"| {name} | {which} +1 zero +1 pole | {_objective_db(sol)} | {_objective_db(cold)} | "
                   f"{_objective_db(warm)} | {', '.join('yes' if o else 'no' for o in ok)} | {_load()} |", flush=True)
@@ -142,10 +144,11 @@ def main() -> None:
     ap.add_argument("--optimality", action="store_true", help="objective, lower bound, gap and richer structures")
     ap.add_argument("--bound-seconds", type=float, default=60.0, help="time budget of each lower bound")
     ap.add_argument("--prove-time", type=float, default=None,
-                    help="seconds for the interval proof of each solve (default: none, the synthesis alone is timed)")
+                    help="seconds for the interval proof of each solve (default: none, the synthesis alone is timed; "
+                         "with --optimality: solve's default)")
     args = ap.parse_args()
     if args.optimality:
-        optimality((args.problems or BUNDLED).split(","), args.bound_seconds)
+        optimality((args.problems or BUNDLED).split(","), args.bound_seconds, args.prove_time)
         return
     args.problems = args.problems or "pump_actuator,qft_toolbox_ex2,mass_spring"
     counts = [int(s) for s in args.starts.split(",")]
