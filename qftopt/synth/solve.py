@@ -10,8 +10,9 @@ working set and the exchange loop goes on (an exact separation oracle), so the d
 or verified with the proof's unresolved fractions. The candidates (every start's screened result, and a warm
 start's own design) are examined best first, and the design that stands replaces the incumbent only if it is
 better (:mod:`.incumbent`): a warm start from a certified design never ends worse than it. A design that
-passes the sampled check is first re-solved with the NLP's margins shrunk (:mod:`.margins`), and only the best
-level kept is proved (the next level on a refutation). With ``reduced``, the structures one real zero and pole
+passes the sampled check is first re-solved with the NLP's margins shrunk (:mod:`.margins`); the levels kept are
+proved from the largest margin down, and a smaller margin's design replaces the one before if it stands, is
+better, and is proved unless the one before was not. With ``reduced``, the structures one real zero and pole
 smaller are solved first and their design is one more start (:mod:`.reduced`). Last, a lower
 bound on the objective over every certified design of the design's structure (:mod:`.lowerbound`) within
 its own budget gives the gap.
@@ -194,22 +195,31 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
             t1 = time.perf_counter()
             work = _resolve_degenerate(problem, layout, screen, sol, progress)
             timings["degenerate"] = timings.get("degenerate", 0.0) + time.perf_counter() - t1
-        # the smallest margin's design first: only the design returned is proved, and the next level only when a
-        # refutation of it could not be answered (a counterexample that was answered would refute the next too)
-        for lv in reversed(_levels(*work, screen, sol, x_ref, progress, ref_point)):
-            if not inc.better(inc.stood_rank(problem, layout, lv.best, lv.resolved), best_rank):
-                break
+        # the largest margin's design first: the easiest to prove (at a tracking margin of 1e-8 dB the proof may not
+        # close); a smaller margin's design replaces it if it stands and is better, and is proved too, or neither is
+        def level_rank(lv: Solution, work=work) -> tuple[bool, float]:  # the levels of one candidate share a layout
+            return inc.rank(*work, lv.best.x, lv.best.objective)
+
+        chosen = None
+        for lv in _levels(*work, screen, sol, x_ref, progress, ref_point):
+            if chosen is not None and not inc.better(level_rank(lv), level_rank(chosen)):
+                continue
             stands = _prove(*work, screen, lv, budget, x_ref, progress)
             refuted += lv.refuted
             if not stands:
                 binding, report = lv.binding, lv.report
-                continue
-            got = inc.stood_rank(problem, layout, lv.best, lv.resolved)
-            if inc.better(got, best_rank):
-                if progress and best is not None:
-                    progress(f"{_name(r)}: a better design stands; it replaces the incumbent")
-                best, best_rank, best_problem = lv, got, work[0]
-            break
+            elif chosen is None or (inc.better(level_rank(lv), level_rank(chosen))  # still better once re-solved
+                                    and (lv.status == verdict.PROVED or chosen.status != verdict.PROVED)):
+                chosen = lv
+            if stands and lv.refuted:
+                break  # the next levels were solved without the counterexample, which would refute them too
+        if chosen is None:
+            continue
+        got = inc.stood_rank(problem, layout, chosen.best, chosen.resolved)
+        if inc.better(got, best_rank):
+            if progress and best is not None:
+                progress(f"{_name(r)}: a better design stands; it replaces the incumbent")
+            best, best_rank, best_problem = chosen, got, work[0]
     if best is not None:
         best.refuted = refuted
         _bound(best_problem, best, bound_time, progress)
