@@ -140,7 +140,7 @@ def _noise_proxy(problem: Problem, G: np.ndarray, P: np.ndarray, H: np.ndarray) 
     """max |G H/(1 + G P H)| over the given plants and frequencies; G (n, nw), P (nw, rows)."""
     with np.errstate(all="ignore"):
         v = np.abs(G[:, :, None] * H[None, :, None] / (1 + G[:, :, None] * P[None] * H[None, :, None]))
-    return np.log(np.nanmax(v.reshape(v.shape[0], -1), axis=1))
+    return np.log(np.nanmax(v.reshape(v.shape[0], v.shape[1] * v.shape[2]), axis=1))  # n may be 0 (no shapes)
 
 
 def _objective(problem: Problem, layout: Layout, X: np.ndarray, lg: np.ndarray, w: np.ndarray,
