@@ -10,9 +10,10 @@ Each solve runs in this process with the CLI's defaults otherwise (seed 0, 2 wor
 ``--optimality`` (issue 17) prints instead, per problem with a bounded objective: the default solve's status and
 objective, the NLP margin of its design and the margin continuation's levels (:mod:`qftopt.synth.margins`: the
 objective of each level kept, or why not) with their seconds, the seconds of the reduced structures' solves
-(:mod:`qftopt.synth.reduced`), the lower bound that solve computes (``bound_time``, :func:`qftopt.synth.lowerbound.lower_bound` with
-that objective as the incumbent, "unfinished" when the budget ends first) and the gap; then the richer structures, one more real
-zero and real pole on the controller and, separately, on the prefilter (the relative degree unchanged, so
+(:mod:`qftopt.synth.reduced`), the lower bound that solve computes (``bound_time``,
+:func:`qftopt.synth.lowerbound.lower_bound` with that objective as the incumbent, "unfinished" when the budget ends
+first) and the gap; then the richer structures, one more real zero and real pole on the controller and,
+separately, on the prefilter (the relative degree unchanged, so
 the objective stays comparable), solved at default flags cold and warm from the bundled design (embedded
 with the extra zero cancelling the extra pole, :func:`qftopt.synth.start.embed`), each against the bundled
 objective: "never worse" holds within 0.05 dB. Wall times are loaded times: the `uptime` load is printed.

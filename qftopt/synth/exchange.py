@@ -240,8 +240,8 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
         solved_pairs = ws.size
         blocks, keys = _blocks(problem, screen, ws, spread_k), ws.block_keys(noise_block, spread_k)
         warm = multipliers.warm(keys, blocks) if WARM_ROUNDS and multipliers is not None and trust is None else None
-        nres = nlp.solve(layout, blocks, x, obj.minimize, margin=margin.log2, share=margin.share, frequency=obj.frequency, x_ref=x_ref,
-                         warm=warm, trust=trust, fixed=fixed)
+        nres = nlp.solve(layout, blocks, x, obj.minimize, margin=margin.log2, share=margin.share,
+                         frequency=obj.frequency, x_ref=x_ref, warm=warm, trust=trust, fixed=fixed)
         multipliers = Multipliers(keys, nres) if nres.success else None
         x = nres.x
         t0 = time.perf_counter()
@@ -329,8 +329,9 @@ def resume(problem: Problem, layout: Layout, screen: Screen, r: StartResult, poi
            x_ref: np.ndarray | None = None, progress=None, margin: Margin | None = None) -> StartResult:
     """Continue the exchange loop of ``r`` from its design and working set, with ``points`` added: pairs (spec index,
     :class:`qftopt.verify.boxsearch.BoxPoint`), e.g. the counterexamples of the interval proof (the exchange method
-    with an exact separation oracle); ``margin``: the NLP's (default: ``r``'s). A spec index None is an unstable closed loop: the point's plant joins the
-    screen, and the working set of every stability and sensitivity spec at the point's frequency.
+    with an exact separation oracle); ``margin``: the NLP's (default: ``r``'s). A spec index None is an unstable
+    closed loop: the point's plant joins the screen, and the working set of every stability and sensitivity spec at
+    the point's frequency.
 
     The screen is left as it was; the result's ``added`` holds ``r``'s plants, then the points', then the new loop's.
     """

@@ -6,8 +6,9 @@ working points. On a narrow feasible ridge those margins decide where the design
 design, the loop is resumed (its working set, screen plants and multipliers) at each level of LEVELS in turn,
 the margins shrinking geometrically down to the certificate's own tolerance; a level's design is kept only if
 it passes the screen and the sampled certificate and is better than the level before (:func:`.incumbent.rank`),
-and the continuation stops at the first level not kept. The caller proves only the best level kept, and falls back to the next on a
-refutation (:mod:`.solve`).
+and the continuation stops at the first level not kept. The caller proves the levels kept from the largest
+margin down (at a tracking margin of 1e-8 dB the interval proof may not close) and keeps a smaller margin's
+design only if it stands, is better, and is proved unless the one before was not (:mod:`.solve`).
 """
 
 from __future__ import annotations
