@@ -13,7 +13,11 @@ necessary for every ordered pair), with a_i = |alpha_i q_i|^2 (f_i = alpha_i L_i
 
     (a_i |q_k|^2 - delta^2 a_k |q_i|^2) m^2 + 2 m Re(e^{j theta} (a_i q_k - delta^2 a_k q_i)) + a_i - delta^2 a_k <= 0.
 
-Both are ``A m^2 + 2 m Re(e^{j theta} kappa) + C <= 0``. Over a box of shapes theta lies in an interval, and
+When the prefilter's gain is fixed (``dc_gain``) and it is continuous, |F(jw)| lies in an enclosure over its
+structure's box (:func:`prefilter_range`), and T_L <= |F f_i| <= T_U bounds each plant's own |f_i| between
+|T_L| / max|F| and |T_U| / min|F|: two rows of the first form (the lower one with every coefficient negated).
+
+All are ``A m^2 + 2 m Re(e^{j theta} kappa) + C <= 0``. Over a box of shapes theta lies in an interval, and
 replacing the middle term by its minimum over that interval gives a quadratic whose solution set contains
 that of every shape of the box: the forbidden magnitudes are exact per row (:func:`qftopt.qft.bounds.quadratic_forbidden`).
 Their union over rows, shifted by the box's range of log|G1| and intersected over frequencies, leaves the
@@ -44,10 +48,7 @@ from .windows import outline
 DB = 20.0 / np.log(10.0)  # natural log to dB
 BASE_PLANTS = 96  # template plants per design frequency, at most (the cuts add the ones a candidate fails on)
 SPREAD_PLANTS = 24  # of them, those whose ordered pairs bound the tracking spread
-CUT_FREQUENCIES = 2  # worst frequencies (local maxima of the excess) cut per spec and candidate
-CUT_PLANTS = 8  # plants per magnitude cut: the worst at that frequency
-CUT_PAIRS = 3  # plants of largest and of smallest |T| whose ordered pairs make a spread cut
-MAX_CUTS_AT = 8  # cuts at one frequency, at most
+PREFILTER_SLACK = 1e-6  # relative widening of the prefilter's |F| range (IPOPT relaxes bounds by 1e-8)
 MAX_ITER = 200  # passes of the intersection sweep (each moves past at least one gap; the bound holds at any pass)
 
 
@@ -70,17 +71,16 @@ class Block:
     spec: np.ndarray
 
     @classmethod
-    def of(cls, w: np.ndarray, parts: list[list[tuple]]) -> Block:
-        """From per-frequency lists of (A, kappa, C, spec) row arrays."""
-        width = max([sum(p[0].size for p in ps) for ps in parts] + [1])
+    def of(cls, w: np.ndarray, rows: list[tuple]) -> Block:
+        """From per-frequency (A, kappa, C, spec) row arrays."""
+        width = max([r[0].size for r in rows] + [1])
         A = np.full((w.size, width), np.nan)
         C = np.full((w.size, width), np.nan)
         kappa = np.zeros((w.size, width), complex)
         spec = np.full((w.size, width), -1)
-        for j, ps in enumerate(parts):
-            if ps:
-                n = sum(p[0].size for p in ps)
-                A[j, :n], kappa[j, :n], C[j, :n], spec[j, :n] = (np.concatenate([p[i] for p in ps]) for i in range(4))
+        for j, r in enumerate(rows):
+            n = r[0].size
+            A[j, :n], kappa[j, :n], C[j, :n], spec[j, :n] = r
         return cls(np.asarray(w, float), A, kappa, C, spec)
 
     @property
@@ -89,24 +89,37 @@ class Block:
 
 
 class Rows:
-    """The relaxation: the rows at the design frequencies, and the cuts added where a candidate failed."""
+    """The relaxation: the rows at the design frequencies, and the cuts added where a candidate failed.
 
-    def __init__(self, base: Block, used: np.ndarray):
-        self.base, self.used = base, used  # the check-family rows of the base block's plants
-        self.cuts: dict[float, list[tuple]] = {}
-        self._cut_block: Block | None = None
-        self._stale = False
+    Rows are kept per frequency and evaluated in blocks of frequencies with similar row counts (each block is
+    padded to its widest frequency; a frequency's rows stay in one block, where their forbidden sets are merged
+    before the controller's magnitude range widens them)."""
+
+    def __init__(self, parts: dict[float, list[tuple]], used: np.ndarray):
+        self.parts = parts  # frequency (rad/s) -> list of (A, kappa, C, spec) row arrays
+        self.used = used  # the check-family rows of the base rows' plants
+        self.cut_parts: dict[float, int] = {}  # cuts added at each frequency
+        self._blocks: list[Block] | None = None
+        self._joined: dict[float, tuple] = {}  # each frequency's rows as one (A, kappa, C, spec)
+
+    def _rows_at(self, w: float) -> tuple:
+        if w not in self._joined:
+            self._joined[w] = tuple(np.concatenate([p[i] for p in self.parts[w]]) for i in range(4))
+        return self._joined[w]
 
     @property
     def blocks(self) -> list[Block]:
-        if self._stale:  # the cuts' block is rebuilt once after a batch of additions
-            keys = sorted(self.cuts)
-            self._cut_block, self._stale = Block.of(np.array(keys), [self.cuts[k] for k in keys]), False
-        return [self.base] + ([self._cut_block] if self._cut_block is not None else [])
+        if self._blocks is None:  # rebuilt once after a batch of additions
+            keys = [k for k in sorted(self.parts) if self.parts[k]]
+            count = np.array([self._rows_at(k)[0].size for k in keys])
+            bucket = np.ceil(np.log2(np.maximum(count, 1))).astype(int)
+            self._blocks = [Block.of(np.array([keys[j] for j in sel]), [self._rows_at(keys[j]) for j in sel])
+                            for sel in (np.nonzero(bucket == b)[0] for b in np.unique(bucket))]
+        return self._blocks
 
     @property
     def w(self) -> np.ndarray:
-        return np.unique(np.concatenate([b.w for b in self.blocks]))
+        return np.array(sorted(k for k, v in self.parts.items() if v))
 
     @property
     def size(self) -> int:
@@ -114,8 +127,10 @@ class Rows:
 
     def add(self, w: float, part: tuple) -> None:
         """Add rows (A, kappa, C, spec) at the check frequency ``w``."""
-        self.cuts.setdefault(float(w), []).append(part)
-        self._stale = True
+        self.parts.setdefault(float(w), []).append(part)
+        self.cut_parts[float(w)] = self.cut_parts.get(float(w), 0) + 1
+        self._joined.pop(float(w), None)
+        self._blocks = None
 
 
 def check_points(problem: Problem, w: np.ndarray) -> np.ndarray:
@@ -126,7 +141,7 @@ def check_points(problem: Problem, w: np.ndarray) -> np.ndarray:
     return np.unique(wc[near])
 
 
-def _magnitude_rows(kind, P, Pd, H, gamma):
+def magnitude_rows(kind, P, Pd, H, gamma):
     """(A, kappa, C) of |f_i| <= gamma for the plants P (n,) at one frequency (the module's first inequality)."""
     alpha, beta = qb.lft_coefficients(kind, P, H, Pd)
     q = P * H
@@ -134,7 +149,7 @@ def _magnitude_rows(kind, P, Pd, H, gamma):
         np.abs(beta) ** 2 - gamma**2 * np.ones(P.shape)
 
 
-def _spread_rows(P, H, delta):
+def spread_rows(P, H, delta):
     """(A, kappa, C) of |T_i| <= delta |T_k| for every ordered pair of the plants P (n,) at one frequency."""
     alpha, _ = qb.lft_coefficients("tracking", P, H)
     q = P * H
@@ -142,6 +157,44 @@ def _spread_rows(P, H, delta):
     i, k = np.nonzero(~np.eye(P.size, dtype=bool))
     d2 = delta**2
     return a[i] * np.abs(q[k]) ** 2 - d2 * a[k] * np.abs(q[i]) ** 2, a[i] * q[k] - d2 * a[k] * q[i], a[i] - d2 * a[k]
+
+
+def prefilter_range(problem: Problem, w: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """An enclosure [lo, hi] (linear, (n_freq,)) of |F(jw)| over every prefilter of the problem's ``[prefilter]``
+    structure (its box and damping range, its fixed dc_gain) at the frequencies ``w``; None when the prefilter's
+    gain is free or it is sampled (then |F| is not bounded by its shape)."""
+    pf = problem.prefilter
+    if pf.dc_gain is None or pf.sampling is not None:
+        return None
+    lo, hi = sb.root_box(pf)
+    # the shape normalised at w = 0: F = dc_gain G1(jw) / G1(0), each factor's ratio enclosed exactly
+    with np.errstate(divide="ignore", invalid="ignore"):  # log 0 of the normalisation; no integrators to meet it
+        _, _, lm_lo, lm_hi = sb.enclose(pf, lo[None], hi[None], np.asarray(w, float), w_ref=0.0)
+    # widened by PREFILTER_SLACK: a solver may leave a corner at the box's edge a little outside it
+    return pf.dc_gain * np.exp(lm_lo[0]) * (1 - PREFILTER_SLACK), pf.dc_gain * np.exp(lm_hi[0]) * (1 + PREFILTER_SLACK)
+
+
+def band_rows(P, H, g_lo, g_hi):
+    """(A, kappa, C) of g_lo <= |f_i| <= g_hi for the plants P (n,) at one frequency, f_i = T_i / F (the tracking
+    spec's closed loop without its prefilter); a bound of 0 or inf gives no rows."""
+    parts = []
+    if np.isfinite(g_hi):
+        parts.append(magnitude_rows("tracking", P, None, H, g_hi))
+    if g_lo > 0:  # |f| >= g: the reversed inequality, every coefficient negated
+        parts.append(tuple(-r for r in magnitude_rows("tracking", P, None, H, g_lo)))
+    if not parts:
+        return np.zeros(0), np.zeros(0, complex), np.zeros(0)
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))
+
+
+def band_limits(up, low, f_lo, f_hi):
+    """The band (g_lo, g_hi) of |T_i / F|: [|T_L|, |T_U|] to the certificate's tolerance (dB), divided by the
+    prefilter's range [f_lo, f_hi] of |F|; arrays of one shape."""
+    tol = 10 ** (TOLERANCE / 20)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g_hi = np.where(f_lo > 0, up * tol / f_lo, np.inf)
+        g_lo = np.where(np.isfinite(f_hi), low / tol / f_hi, 0.0)
+    return g_lo, g_hi
 
 
 def _spaced(rows: np.ndarray, n: int) -> np.ndarray:
@@ -158,6 +211,7 @@ def build_rows(problem: Problem, family: PlantFamily, w: np.ndarray) -> Rows:
         P_all = family.response(w)
         Pd_all = family.response(w, "disturbance") if needs_disturbance(problem) else None
     H_all = problem.sensor_response(w)
+    f_range = prefilter_range(problem, w)
     per_freq, used = [], set()
     for j, wj in enumerate(w):
         ok = np.isfinite(P_all[:, j]) & (P_all[:, j] != 0)
@@ -175,17 +229,22 @@ def build_rows(problem: Problem, family: PlantFamily, w: np.ndarray) -> Rows:
                     up, low = sp.tracking_bounds(spec, np.array([wj]), problem.constants)
                     delta = float(up[0] / low[0]) * 10 ** (2 * TOLERANCE / 20)  # each side to the tolerance (dB)
                     pick = _spaced(keep, SPREAD_PLANTS)
-                    rows = _spread_rows(P_all[pick, j], H_all[j], delta)
+                    rows = spread_rows(P_all[pick, j], H_all[j], delta)
                     used.update(pick.tolist())
+                    if f_range is not None:  # each plant's own band, through the prefilter's range of |F|
+                        g_lo, g_hi = band_limits(up[0], low[0], f_range[0][j], f_range[1][j])
+                        band = band_rows(P_all[keep, j], H_all[j], float(g_lo), float(g_hi))
+                        rows = tuple(np.concatenate([a, b]) for a, b in zip(rows, band))
+                        used.update(keep.tolist())
                 else:
                     gamma = float(sp.bound_magnitude(spec, np.array([wj]), problem.constants)[0]) * (1 + TOLERANCE)
                     Pd = None if Pd_all is None else Pd_all[keep, j]
-                    rows = _magnitude_rows(spec.kind, P_all[keep, j], Pd, H_all[j], gamma)
+                    rows = magnitude_rows(spec.kind, P_all[keep, j], Pd, H_all[j], gamma)
                     used.update(keep.tolist())
                 finite = np.isfinite(rows[0]) & np.isfinite(rows[1]) & np.isfinite(rows[2])
                 parts.append((rows[0][finite], rows[1][finite], rows[2][finite], np.full(int(finite.sum()), k)))
         per_freq.append(parts)
-    return Rows(Block.of(w, per_freq), np.array(sorted(used), dtype=int))
+    return Rows({float(wj): ps for wj, ps in zip(w, per_freq)}, np.array(sorted(used), dtype=int))
 
 
 def _min_cos(psi_lo: np.ndarray, psi_hi: np.ndarray) -> np.ndarray:
@@ -221,7 +280,7 @@ def allowed_magnitudes(rows: Block, ph_lo: np.ndarray, ph_hi: np.ndarray) -> tup
     return np.where(valid, a_lo, np.nan).reshape(n, nf, -1), np.where(valid, a_hi, np.nan).reshape(n, nf, -1)
 
 
-def lowest_common(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def lowest_common(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The lowest point of the intersection over frequencies of unions of intervals, per box.
 
     Parameters
@@ -230,22 +289,28 @@ def lowest_common(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    (n_boxes,) : the infimum of the intersection (+inf if it is empty, -inf if unbounded below). Each pass
+    x : (n_boxes,) the infimum of the intersection (+inf if it is empty, -inf if unbounded below). Each pass
         moves to the next interval start at a frequency that excludes the current point, so the value is a
         lower bound of the infimum after any number of passes (MAX_ITER).
+    at : (n_boxes,) int, the frequency whose interval start is x (the last to raise it).
     """
     lo_i = np.where(np.isnan(lo), np.inf, lo)
-    x = np.max(np.min(lo_i, axis=2), axis=1)
+    first = np.min(lo_i, axis=2)
+    at = np.argmax(first, axis=1)
+    x = first[np.arange(at.size), at]
     for _ in range(MAX_ITER):
         with np.errstate(invalid="ignore"):
             inside = np.any((lo_i <= x[:, None, None]) & (x[:, None, None] <= hi), axis=2)
             nxt = np.min(np.where(lo_i > x[:, None, None], lo_i, np.inf), axis=2)
         cand = np.where(inside, x[:, None], nxt)
-        new = np.max(cand, axis=1)
-        if np.all((new == x) | np.isinf(x)):
+        who = np.argmax(cand, axis=1)
+        new = cand[np.arange(who.size), who]
+        moved = (new != x) & ~np.isinf(x)
+        if not np.any(moved):
             break
-        x = new
-    return x
+        at = np.where(moved, who, at)
+        x = np.where(np.isinf(x), x, new)
+    return x, at
 
 
 def _allowed_gains(block: Block, st: Structure, lo: np.ndarray, hi: np.ndarray, w_ref: float):
@@ -266,7 +331,7 @@ def _pad(a: np.ndarray, k: int) -> np.ndarray:
 
 
 def lowest_gain(rows: Rows, st: Structure, lo: np.ndarray, hi: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray,
-                w_ref: float) -> np.ndarray:
+                w_ref: float, binding: bool = False):
     """The lowest objective gain (natural log of c) in [c_lo, c_hi] that any shape of each box may have.
 
     Parameters
@@ -274,82 +339,22 @@ def lowest_gain(rows: Rows, st: Structure, lo: np.ndarray, hi: np.ndarray, c_lo:
     st : the controller structure; lo, hi : (n_boxes, dimension) boxes of shapes (:mod:`.shapebox`).
     c_lo, c_hi : (n_boxes,) natural log, the boxes' interval of the objective gain (-inf and inf allowed).
     w_ref : the shape's normalisation (:func:`.shapebox.enclose`).
+    binding : also return the frequency that sets each value.
 
     Returns
     -------
-    (n_boxes,) natural log; +inf where no gain of the interval is allowed.
+    (n_boxes,) natural log; +inf where no gain of the interval is allowed. With ``binding``, also (n_boxes,)
+    rad/s, the frequency whose rows set the value (nan where the box's own gain interval does).
     """
-    parts = [_allowed_gains(b, st, lo, hi, w_ref) for b in rows.blocks]
+    blocks = rows.blocks
+    parts = [_allowed_gains(b, st, lo, hi, w_ref) for b in blocks]
     own = np.full((lo.shape[0], 1, 1), np.nan)  # the box's own gain interval, as one more "frequency"
     parts.append((own.copy(), own.copy()))
     parts[-1][0][:, 0, 0], parts[-1][1][:, 0, 0] = DB * np.asarray(c_lo, float), DB * np.asarray(c_hi, float)
     k = max(p[0].shape[2] for p in parts)
     a_lo = np.concatenate([_pad(p[0], k) for p in parts], axis=1)
     a_hi = np.concatenate([_pad(p[1], k) for p in parts], axis=1)
-    return lowest_common(a_lo, a_hi) / DB
-
-
-class Cuts:
-    """Dense checks of a candidate controller on a few plants over the whole check grid, and the rows (cuts)
-    that exclude it where it fails: a candidate of the relaxation that fails a spec at a check frequency and a
-    check plant cannot be certified, and the rows of that pair join the relaxation.
-
-    Parameters
-    ----------
-    rows : the check family's rows screened (each a plant the certificate checks).
-    """
-
-    def __init__(self, problem: Problem, family: PlantFamily, rows: np.ndarray):
-        self.problem = problem
-        self.w = np.asarray(problem.grid.check, dtype=float)
-        with np.errstate(all="ignore"):
-            self.P = family.response(self.w, rows=rows)
-            self.Pd = family.response(self.w, "disturbance", rows=rows) if needs_disturbance(problem) else None
-        self.H = problem.sensor_response(self.w)
-        self.ok = np.all(np.isfinite(self.P), axis=0)
-        if self.Pd is not None:
-            self.ok &= np.all(np.isfinite(self.Pd), axis=0)
-
-    def add(self, rows: Rows, G: np.ndarray) -> int:
-        """Add to ``rows`` the cuts of the controller with response ``G`` on the check grid; the number added."""
-        problem, P, H = self.problem, self.P, self.H
-        loop = sp.Loop(P=P, G=G[None, :], F=1.0, H=H[None, :], Pd=self.Pd)
-        added = 0
-        for k, spec in enumerate(problem.specs):
-            band = sp.applies(spec, self.w) & self.ok
-            if not np.any(band):
-                continue
-            with np.errstate(all="ignore"):
-                f = np.abs(sp.closed_loop(spec.kind, loop))
-                if spec.kind == "tracking":
-                    up, low = sp.tracking_bounds(spec, self.w, problem.constants)
-                    e = np.log(np.nanmax(f, 0) / np.nanmin(f, 0)) - np.log(up / low) - 2 * TOLERANCE / DB
-                else:
-                    e_rows = f / sp.bound_magnitude(spec, self.w, problem.constants)[None, :] - 1.0 - TOLERANCE
-                    e = np.nanmax(e_rows, 0)
-            e = np.where(band & np.isfinite(e), e, -np.inf)
-            for j in _peaks(e, CUT_FREQUENCIES):
-                if float(self.w[j]) in rows.cuts and len(rows.cuts[float(self.w[j])]) > MAX_CUTS_AT:
-                    continue
-                if spec.kind == "tracking":
-                    order = np.argsort(f[:, j])
-                    pick = np.unique(np.concatenate([order[:CUT_PAIRS], order[-CUT_PAIRS:]]))
-                    up, low = sp.tracking_bounds(spec, self.w[j : j + 1], problem.constants)
-                    part = _spread_rows(P[pick, j], H[j], float(up[0] / low[0]) * 10 ** (2 * TOLERANCE / 20))
-                else:
-                    pick = np.argsort(e_rows[:, j])[::-1][:CUT_PLANTS]
-                    pick = pick[e_rows[pick, j] > 0]
-                    gamma = float(sp.bound_magnitude(spec, self.w[j : j + 1], problem.constants)[0]) * (1 + TOLERANCE)
-                    part = _magnitude_rows(spec.kind, P[pick, j], None if self.Pd is None else self.Pd[pick, j], H[j],
-                                           gamma)
-                rows.add(self.w[j], (*part, np.full(part[0].size, k)))
-                added += part[0].size
-        return added
-
-
-def _peaks(e: np.ndarray, n: int) -> np.ndarray:
-    """Indices of the ``n`` largest positive local maxima of ``e`` along frequency."""
-    left = np.concatenate([[-np.inf], e[:-1]])
-    right = np.concatenate([e[1:], [-np.inf]])
-    j = np.nonzero((e > 0) & (e >= left) & (e >= right))[0]
-    return j[np.argsort(e[j])[::-1][:n]]
+    x, at = lowest_common(a_lo, a_hi)
+    if not binding:
+        return x / DB
+    return x / DB, np.concatenate([b.w for b in blocks] + [[np.nan]])[at]
