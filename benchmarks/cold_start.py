@@ -7,10 +7,13 @@ wall time, and the fraction of single starts that pass the screen.
 
 Each solve runs in this process with the CLI's defaults otherwise (seed 0, 2 worker processes).
 
-``--optimality`` (issue 17) prints instead, per problem with a bounded objective: the default solve's
-objective, the lower bound that solve computes (``bound_time``, :func:`qftopt.synth.lowerbound.lower_bound` with
-that objective as the incumbent, "unfinished" when the budget ends first) and the gap; then the richer structures, one more real
-zero and real pole on the controller and, separately, on the prefilter (the relative degree unchanged, so
+``--optimality`` (issue 17) prints instead, per problem with a bounded objective: the default solve's status and
+objective, the NLP margin of its design and the margin continuation's levels (:mod:`qftopt.synth.margins`: the
+objective of each level kept, or why not) with their seconds, the seconds of the reduced structures' solves
+(:mod:`qftopt.synth.reduced`), the lower bound that solve computes (``bound_time``,
+:func:`qftopt.synth.lowerbound.lower_bound` with that objective as the incumbent, "unfinished" when the budget ends
+first) and the gap; then the richer structures, one more real zero and real pole on the controller and,
+separately, on the prefilter (the relative degree unchanged, so
 the objective stays comparable), solved at default flags cold and warm from the bundled design (embedded
 with the extra zero cancelling the extra pole, :func:`qftopt.synth.start.embed`), each against the bundled
 objective: "never worse" holds within 0.05 dB. Wall times are loaded times: the `uptime` load is printed.
@@ -87,15 +90,24 @@ def _objective_db(sol) -> str:
     return f"{DB * sol.best.objective:.3f}" if sol.ok else sol.status
 
 
-def optimality(names: list[str], bound_seconds: float) -> None:
-    print("| problem | objective dB | lower bound dB | bound status | gap dB | wall s (solve, bound) | load |")
-    print("|---|---:|---:|---|---:|---:|---|")
+def _levels(sol) -> str:
+    """The margin continuation's levels: margin dB: objective dB (or the level's status when not kept)."""
+    return "; ".join(("given" if m["db"] is None else f"{m['db']:.2g}") + ": " + (f"{DB * m['objective']:.3f}" if m["status"] == "kept" else m["status"])
+                     for m in sol.margins)
+
+
+def optimality(names: list[str], bound_seconds: float, prove_time: float | None = None) -> None:
+    """The two tables of ``--optimality``; ``prove_time``: of every solve (None: solve's default)."""
+    proof = {} if prove_time is None else {"prove_time": prove_time}
+    print("| problem | status | objective dB | margin dB used | levels (margin dB: objective dB) | margins s | "
+          "reduced s | lower bound dB | bound status | gap dB | wall s (solve, bound) | load |")
+    print("|---|---|---:|---:|---|---:|---:|---:|---|---:|---:|---|")
     solved = {}
     for name in names:
         problem = dataclasses.replace(pb.load(ROOT / "problems" / f"{name}.toml"), reference=None)
         t0 = time.perf_counter()
         # solve's own bound: of the structure the design has (a design with corners removed at the box edge has its own)
-        sol = solve(problem, jobs=2, bound_time=bound_seconds)
+        sol = solve(problem, jobs=2, bound_time=bound_seconds, reduced=True, **proof)
         t1 = time.perf_counter()
         solved[name] = (problem, sol)
         if not sol.ok:
@@ -105,8 +117,10 @@ def optimality(names: list[str], bound_seconds: float) -> None:
         gap = "" if lb.status == "unsupported" else f"{lb.gap_db(sol.best.objective):.3f}"
         value = "" if lb.status == "unsupported" else f"{lb.value_db:.3f}"
         bound_s = sol.timings.get("bound", 0.0)
-        print(f"| {name} | {_objective_db(sol)} | {value} | {lb.status} | {gap} | {t1 - t0 - bound_s:.1f}, "
-              f"{bound_s:.1f} | {_load()} |", flush=True)
+        t, used = sol.timings, "given" if sol.margin is None else f"{sol.margin.db:.2g}"
+        print(f"| {name} | {sol.status} | {_objective_db(sol)} | {used} | {_levels(sol)} | "
+              f"{t.get('margins', 0.0):.1f} | {t.get('reduced', 0.0):.1f} | {value} | {lb.status} | {gap} | "
+              f"{t1 - t0 - bound_s:.1f}, {bound_s:.1f} | {_load()} |", flush=True)
     print()
     print("| problem | structure | bundled dB | cold dB | warm from bundled dB | never worse (warm, cold) | load |")
     print("|---|---|---:|---:|---:|---|---|")
@@ -116,8 +130,8 @@ def optimality(names: list[str], bound_seconds: float) -> None:
             continue
         for which in ("controller", "prefilter"):
             rich = richer(problem, which)
-            cold = solve(rich, jobs=2)
-            warm = solve(rich, jobs=2, initial=sol.design)
+            cold = solve(rich, jobs=2, reduced=True, **proof)
+            warm = solve(rich, jobs=2, initial=sol.design, **proof)
             ok = [r.ok and DB * (r.best.objective - sol.best.objective) <= WORSE_DB for r in (warm, cold)]
             print(f"| {name} | {which} +1 zero +1 pole | {_objective_db(sol)} | {_objective_db(cold)} | "
                   f"{_objective_db(warm)} | {', '.join('yes' if o else 'no' for o in ok)} | {_load()} |", flush=True)
@@ -131,10 +145,11 @@ def main() -> None:
     ap.add_argument("--optimality", action="store_true", help="objective, lower bound, gap and richer structures")
     ap.add_argument("--bound-seconds", type=float, default=60.0, help="time budget of each lower bound")
     ap.add_argument("--prove-time", type=float, default=None,
-                    help="seconds for the interval proof of each solve (default: none, the synthesis alone is timed)")
+                    help="seconds for the interval proof of each solve (default: none, the synthesis alone is timed; "
+                         "with --optimality: solve's default)")
     args = ap.parse_args()
     if args.optimality:
-        optimality((args.problems or BUNDLED).split(","), args.bound_seconds)
+        optimality((args.problems or BUNDLED).split(","), args.bound_seconds, args.prove_time)
         return
     args.problems = args.problems or "pump_actuator,qft_toolbox_ex2,mass_spring"
     counts = [int(s) for s in args.starts.split(",")]
@@ -144,7 +159,7 @@ def main() -> None:
     for name, problem in variants(args.problems.split(",")):
         for n in counts if "," not in name else variant_counts:
             t0 = time.perf_counter()
-            sol = solve(problem, starts=n, seed=0, jobs=2, prove_time=args.prove_time)
+            sol = solve(problem, starts=n, seed=0, jobs=2, prove_time=args.prove_time, reduced=True)
             wall = time.perf_counter() - t0
             ok = sum(r.status == "screened" for r in sol.starts)
             print(f"| {name} | {n} | {sol.status} | {objective_text(problem, sol)} | {wall:.1f} | "

@@ -9,7 +9,11 @@ proof (:mod:`qftopt.verify.rigorous`) then runs on it within a budget: a counter
 working set and the exchange loop goes on (an exact separation oracle), so the design returned is proved,
 or verified with the proof's unresolved fractions. The candidates (every start's screened result, and a warm
 start's own design) are examined best first, and the design that stands replaces the incumbent only if it is
-better (:mod:`.incumbent`): a warm start from a certified design never ends worse than it. Last, a lower
+better (:mod:`.incumbent`): a warm start from a certified design never ends worse than it. A design that
+passes the sampled check is first re-solved with the NLP's margins shrunk (:mod:`.margins`); the levels kept are
+proved from the largest margin down, and a smaller margin's design replaces the one before if it stands, is
+better, and is proved unless the one before was not. With ``reduced``, the structures one real zero and pole
+smaller are solved first and their design is one more start (:mod:`.reduced`). Last, a lower
 bound on the objective over every certified design of the design's structure (:mod:`.lowerbound`) within
 its own budget gives the gap.
 """
@@ -29,10 +33,11 @@ from ..problem.model import Problem
 from ..qft import family as fam
 from ..verify import verdict
 from ..verify.sampled import Report, certify
-from . import degenerate, exchange
+from . import degenerate, exchange, margins
 from . import incumbent as inc
 from .frequencies import spec_edges
 from .lowerbound import LowerBound, lower_bound
+from .reduced import reduced_start
 from .screen import Screen
 from .start import design_point, initial_points, reference_point
 from .structure import Layout
@@ -58,6 +63,12 @@ class Solution:
     reason: str = ""  # why not converged, e.g. "locally infeasible from 4 starts"
     refuted: int = 0  # designs that passed the sampled check and that the interval proof refuted
     lower_bound: LowerBound | None = None  # on the objective of the design's structure (None: not computed)
+    margins: list[dict] = field(default_factory=list)  # the margin continuation's levels (:mod:`.margins`)
+
+    @property
+    def margin(self) -> exchange.Margin | None:
+        """The NLP's margin of the design returned (None without a design, or for a design given: ``initial``)."""
+        return None if self.design is None else self.best.margin
 
     @property
     def ok(self) -> bool:
@@ -92,7 +103,7 @@ def _run_start(s: dict, i: int) -> exchange.StartResult:
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progress=None,
           initial: Design | None = None, prove_time: float | None = verdict.PROVE_TIME,
-          bound_time: float | None = None) -> Solution:
+          bound_time: float | None = None, reduced: bool = False) -> Solution:
     """Synthesise a controller and prefilter for ``problem``, verify it and prove it.
 
     Parameters
@@ -111,6 +122,10 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         (:func:`.lowerbound.lower_bound`, with the design as its incumbent); past it the best node bound is
         kept, labelled "unfinished". None or 0 (the default here, so that the studies' many solves take no
         bound): no bound. :func:`qftopt.api.solve` and ``qftopt solve`` ask for ``verdict.BOUND_TIME``.
+    reduced : without ``initial``, first solve the structures with one real zero and pole fewer on a block
+        (:mod:`.reduced`, no proof, no bound) and start from the best of their designs too, so that a richer
+        structure never ends worse than those. False here (the studies' many solves), True in
+        :func:`qftopt.api.solve` and ``qftopt solve``.
     """
     t0 = time.perf_counter()
     layout = Layout.of(problem.controller, problem.prefilter)
@@ -122,8 +137,15 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         raise ProblemError("reference", "nearest_reference needs a [reference] with the structure of "
                                         "[controller] and [prefilter]")
     x_init = None if initial is None else design_point(layout, initial)
-    x0, stage = initial_points(problem, layout, screen, max(1, starts), seed, x_ref=ref_point, progress=progress,
-                               initial=x_init, jobs=jobs)
+    extra, t_reduced, init_margin = 0, 0.0, None  # the margin of a design given: none
+    if reduced and x_init is None:
+        t1 = time.perf_counter()
+        got = reduced_start(problem, layout, solve, starts, seed, jobs, progress)
+        if got is not None:
+            (x_init, init_margin), extra = got, 1
+        t_reduced = time.perf_counter() - t1
+    x0, stage = initial_points(problem, layout, screen, max(1, starts) + extra, seed, x_ref=ref_point,
+                               progress=progress, initial=x_init, jobs=jobs)
     t_setup = time.perf_counter() - t0
     if not x0:
         why = f"none of {stage.shapes} shapes of the controller structure has a stable nominal loop that clears the QFT bounds"
@@ -139,11 +161,13 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     results = parallel.pmap(_run_start, state, len(x0), jobs)
     t_search = time.perf_counter() - t0 - t_setup
     timings = {"setup": t_setup, "search": t_search, "certify": 0.0, "prove": 0.0}
+    if reduced and initial is None:
+        timings["reduced"] = t_reduced  # part of the setup
     # with hf_gain, a corner at the box's top edge lowers k_hf without a better loop: such candidates
     # (resolved below) come after the others (:func:`.incumbent.rank`); a warm start's own design is one more
     candidates = [r for r in results if r.status == "screened"]
     if x_init is not None:
-        candidates.append(inc.initial_candidate(problem, layout, x_init, results[0], x_ref))
+        candidates.append(inc.initial_candidate(problem, layout, x_init, results[0], x_ref, init_margin))
     candidates.sort(key=lambda r: (*inc.rank(problem, layout, r.x, r.objective), r.start))
     report, binding, refuted = None, [], 0
     store = screen.check_grid(np.asarray(problem.grid.check, dtype=float), family.size)  # no plant evaluated twice
@@ -171,16 +195,31 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
             t1 = time.perf_counter()
             work = _resolve_degenerate(problem, layout, screen, sol, progress)
             timings["degenerate"] = timings.get("degenerate", 0.0) + time.perf_counter() - t1
-        stands = _prove(*work, screen, sol, budget, x_ref, progress)
-        refuted += sol.refuted
-        if not stands:
-            binding, report = sol.binding, sol.report
+        # the largest margin's design first: the easiest to prove (at a tracking margin of 1e-8 dB the proof may not
+        # close); a smaller margin's design replaces it if it stands and is better, and is proved too, or neither is
+        def level_rank(lv: Solution, work=work) -> tuple[bool, float]:  # the levels of one candidate share a layout
+            return inc.rank(*work, lv.best.x, lv.best.objective)
+
+        chosen = None
+        for lv in _levels(*work, screen, sol, x_ref, progress, ref_point):
+            if chosen is not None and not inc.better(level_rank(lv), level_rank(chosen)):
+                continue
+            stands = _prove(*work, screen, lv, budget, x_ref, progress)
+            refuted += lv.refuted
+            if not stands:
+                binding, report = lv.binding, lv.report
+            elif chosen is None or (inc.better(level_rank(lv), level_rank(chosen))  # still better once re-solved
+                                    and (lv.status == verdict.PROVED or chosen.status != verdict.PROVED)):
+                chosen = lv
+            if stands and lv.refuted:
+                break  # the next levels were solved without the counterexample, which would refute them too
+        if chosen is None:
             continue
-        got = inc.stood_rank(problem, layout, sol.best, sol.resolved)
+        got = inc.stood_rank(problem, layout, chosen.best, chosen.resolved)
         if inc.better(got, best_rank):
             if progress and best is not None:
                 progress(f"{_name(r)}: a better design stands; it replaces the incumbent")
-            best, best_rank, best_problem = sol, got, work[0]
+            best, best_rank, best_problem = chosen, got, work[0]
     if best is not None:
         best.refuted = refuted
         _bound(best_problem, best, bound_time, progress)
@@ -194,6 +233,34 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         reason = f"the interval proof refuted {refuted} designs that passed the sampled check"
     return Solution(verdict.NOT_CONVERGED, None, report, results, timings, binding=binding or failed.binding,
                     reason=reason, refuted=refuted)
+
+
+def _levels(problem: Problem, layout: Layout, screen: Screen, sol: Solution, x_ref, progress,
+            ref: np.ndarray | None) -> list[Solution]:
+    """``sol`` (verified), then the design of each level of the margin continuation that was kept
+    (:func:`.margins.continuation`), best last; every one records the levels tried (``margins``). ``ref``: the
+    [reference]'s point, for the changes."""
+    def check(r: exchange.StartResult):
+        design = _design(problem, layout, r)
+        report = certify(problem, design, family=sol.family, store=sol.responses)
+        spread_note(problem, design, sol.responses, report)
+        return design, report
+
+    t1 = time.perf_counter()
+    levels = margins.continuation(problem, layout, screen, sol.best, check, x_ref, progress)
+    sol.timings["margins"] = sol.timings.get("margins", 0.0) + time.perf_counter() - t1
+    first = {"db": None, "tracking_share": None} if sol.best.margin is None else sol.best.margin.to_dict()
+    sol.margins = [{**first, "status": "kept", "objective": float(sol.best.objective), "seconds": 0.0}] + [
+        lv.to_dict() for lv in levels]
+    out = [sol]
+    for lv in levels:
+        if lv.status == "kept":
+            r = lv.result
+            out.append(dataclasses.replace(sol, design=lv.design, report=lv.report, best=r,
+                                           degenerate=layout.at_box_edge(r.x[: layout.size]),
+                                           changes=layout.changes(r.x[: layout.size], ref) if sol.changes
+                                           and not sol.resolved else sol.changes))
+    return out
 
 
 def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budget: dict, x_ref, progress) -> bool:
