@@ -116,3 +116,18 @@ real_poles = 1
     assert sol.status == "not converged" and not sol.ok and sol.design is None
     assert "infeasible" not in sol.status
     assert sol.describe().startswith("not converged")
+
+
+def test_a_smaller_margins_design_that_its_proof_time_cannot_prove_leaves_the_proved_one(monkeypatch):
+    problem = pb.from_dict(WEAKEST)
+    k_min = least_gain(0.5)
+    finer = qftopt.solve(problem, starts=1, jobs=1, prove_time=30, bound_time=None)
+    assert finer.status == "proved" and finer.margin.db < exchange.MARGIN_DB  # the continuation's design is proved
+    monkeypatch.setattr(solve_module, "FINER_PROOF_SHARE", 0.0)  # no time for a smaller margin's proof
+    monkeypatch.setattr(solve_module, "FINER_PROOF_MIN", 0.0)
+    coarse = qftopt.solve(problem, starts=1, jobs=1, prove_time=30, bound_time=None)
+    assert coarse.status == "proved" and coarse.margin.db == exchange.MARGIN_DB
+    # both meet the spec (brute force), and the 0.02 dB design has the larger gain of the two
+    for sol in (finer, coarse):
+        assert sensitivity_peak(gain(sol.design), A(np.linspace(0, 1, 2001))) <= 0.2 * (1 + 1e-9)
+    assert k_min <= gain(finer.design) < gain(coarse.design) <= k_min * 1.01

@@ -89,6 +89,11 @@ class Solution:
 RESOLVE_TOLERANCE = 0.01  # natural-log units of the objective (0.09 dB of a gain)
 MAX_REFUTATIONS = 8  # proofs that refute a design of one start, each answered by a round of the exchange loop
 MIN_PROVE = 0.5  # s: no proof with less budget left
+# a smaller margin's design is proved within this share of the time the proof of the design it would replace took:
+# at a vanishing margin the proof either closes about as fast or not at all (the pump's 0.002 dB design leaves 25 %
+# of tracking open after 415 s, where its 0.02 dB design is proved in 63 s idle), and the design proved stays
+FINER_PROOF_SHARE = 0.5
+FINER_PROOF_MIN = 5.0  # s: but at least this (a small problem's proofs take a second or less)
 
 
 def _run_start(s: dict, i: int) -> exchange.StartResult:
@@ -200,11 +205,16 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         def level_rank(lv: Solution, work=work) -> tuple[bool, float]:  # the levels of one candidate share a layout
             return inc.rank(*work, lv.best.x, lv.best.objective)
 
-        chosen = None
+        chosen, chosen_seconds = None, 0.0
         for lv in _levels(*work, screen, sol, x_ref, progress, ref_point):
             if chosen is not None and not inc.better(level_rank(lv), level_rank(chosen)):
                 continue
-            stands = _prove(*work, screen, lv, budget, x_ref, progress)
+            t1 = time.perf_counter()
+            cap = (max(FINER_PROOF_SHARE * chosen_seconds, FINER_PROOF_MIN)
+                   if chosen is not None and chosen.status == verdict.PROVED else None)
+            stands = _prove(*work, screen, lv, budget, x_ref, progress, cap=cap)
+            if chosen is None:
+                chosen_seconds = time.perf_counter() - t1
             refuted += lv.refuted
             if not stands:
                 binding, report = lv.binding, lv.report
@@ -263,27 +273,34 @@ def _levels(problem: Problem, layout: Layout, screen: Screen, sol: Solution, x_r
     return out
 
 
-def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budget: dict, x_ref, progress) -> bool:
-    """Prove ``sol``'s design (verified by the sampled check) within ``budget["left"]`` seconds. A violation the
-    proof finds joins the start's working set and its exchange loop goes on (:func:`.exchange.resume`), up to
-    MAX_REFUTATIONS times; True if the design that results stands (proved, or verified with the proof's
-    unresolved fractions), False if a refutation could not be answered (``sol.binding`` says why)."""
+def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budget: dict, x_ref, progress,
+           cap: float | None = None) -> bool:
+    """Prove ``sol``'s design (verified by the sampled check) within ``budget["left"]`` seconds, and within
+    ``cap`` seconds of it when given. A violation the proof finds joins the start's working set and its exchange
+    loop goes on (:func:`.exchange.resume`), up to MAX_REFUTATIONS times; True if the design that results stands
+    (proved, or verified with the proof's unresolved fractions), False if a refutation could not be answered
+    (``sol.binding`` says why)."""
     timings = sol.timings
+    mine = budget["left"] if cap is None else min(budget["left"], cap)
     for _ in range(MAX_REFUTATIONS):
-        if budget["left"] < MIN_PROVE:
+        if mine < MIN_PROVE:
             if budget["total"] > 0:
-                sol.report.notes.append(f"the interval proof did not run on this design: {max(budget['left'], 0):.2g} s "
-                                        f"of its {budget['total']:g} s were left")
+                why = (f"{max(budget['left'], 0):.2g} s of its {budget['total']:g} s were left" if cap is None
+                       or budget["left"] <= cap else f"a smaller margin's design gets {cap:.2g} s")
+                sol.report.notes.append(f"the interval proof did not run on this design: {why}")
             sol.status = sol.report.status
             return True
         if progress:
-            progress(f"proving the design over the whole box and band (budget {budget['left']:.0f} s)")
+            progress(f"proving the design over the whole box and band (budget {mine:.0f} s"
+                     + ("" if cap is None else f": a smaller margin's design, {FINER_PROOF_SHARE:g} x the last proof's time")
+                     + ")")
         t1 = time.perf_counter()
-        found = verdict.prove(problem, sol.design, sol.report, budget["left"], progress=progress is not None,
+        found = verdict.prove(problem, sol.design, sol.report, mine, progress=progress is not None,
                               jobs=budget["jobs"], pmap=parallel.pmap)
         spent = time.perf_counter() - t1
         timings["prove"] += spent
         budget["left"] -= spent
+        mine -= spent
         if not found:
             sol.status = sol.report.status
             return True
