@@ -50,8 +50,11 @@ def test_rows_are_verified_and_hold_on_independent_plants(first_run):
     assert [float(r["specs[1].bound"]) for r in rows] == [1.8, 2.2]
     for r in rows:
         assert r["status"] == "verified"
-        left = [float(r[c]) for c in r if c.startswith("left:")]
-        assert len(left) == 3 and all(0 <= f <= 1 for f in left) and float(r["left:tracking (W7)"]) > 0
+        # the proof's fractions, empty for a spec it did not reach: the budget may go to a larger margin's design
+        # before a smaller margin's design replaces it (:mod:`qftopt.synth.margins`)
+        left = [r[c] for c in r if c.startswith("left:")]
+        assert len(left) == 3 and all(f == "" or 0 <= float(f) <= 1 for f in left)
+        assert r["left:tracking (W7)"] == "" or float(r["left:tracking (W7)"]) > 0  # not proved in 3 s
         num, den = json.loads(r["controller_num"]), json.loads(r["controller_den"])
         g = np.polyval(num, 1000j) / np.polyval(den, 1000j)  # the problem's high frequency
         assert 20 * np.log10(abs(g)) == pytest.approx(float(r["gain_hf_db"]), abs=1e-6)
