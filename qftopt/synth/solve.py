@@ -209,12 +209,12 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         for lv in _levels(*work, screen, sol, x_ref, progress, ref_point):
             if chosen is not None and not inc.better(level_rank(lv), level_rank(chosen)):
                 continue
-            t1 = time.perf_counter()
+            proved_before = timings["prove"]
             cap = (max(FINER_PROOF_SHARE * chosen_seconds, FINER_PROOF_MIN)
                    if chosen is not None and chosen.status == verdict.PROVED else None)
             stands = _prove(*work, screen, lv, budget, x_ref, progress, cap=cap)
             if chosen is None:
-                chosen_seconds = time.perf_counter() - t1
+                chosen_seconds = timings["prove"] - proved_before  # the proofs alone, not a refutation's rounds
             refuted += lv.refuted
             if not stands:
                 binding, report = lv.binding, lv.report
@@ -292,7 +292,8 @@ def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budg
             return True
         if progress:
             progress(f"proving the design over the whole box and band (budget {mine:.0f} s"
-                     + ("" if cap is None else f": a smaller margin's design, {FINER_PROOF_SHARE:g} x the last proof's time")
+                     + ("" if cap is None else f": a smaller margin's design, {FINER_PROOF_SHARE:g} x the last proof's time, "
+                                          f"at least {FINER_PROOF_MIN:g} s")
                      + ")")
         t1 = time.perf_counter()
         found = verdict.prove(problem, sol.design, sol.report, mine, progress=progress is not None,
