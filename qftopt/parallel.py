@@ -32,13 +32,14 @@ def pool(jobs: int, initializer: Callable | None = None, initargs: tuple = ()) -
                                initargs=initargs)
 
 
-def pmap(fn: Callable[[object, int], object], data, n: int, jobs: int) -> list:
+def pmap(fn: Callable[[object, int], object], data, n: int, jobs: int, chunksize: int | None = None) -> list:
     """``[fn(data, i) for i in range(n)]`` on up to ``jobs`` processes; serially with one job, for fewer than two
-    items, and inside a worker process (no nested pools)."""
+    items, and inside a worker process (no nested pools). ``chunksize``: items a worker takes at once (default
+    n / (2 jobs)); 1 for items of very unequal cost, which a worker then takes one by one as it becomes free."""
     if jobs <= 1 or n < 2 or mp.parent_process() is not None:
         return [fn(data, i) for i in range(n)]
     with pool(min(jobs, n), _init, (fn, data)) as p:
-        return list(p.map(_call, range(n), chunksize=max(1, n // (2 * jobs))))
+        return list(p.map(_call, range(n), chunksize=chunksize or max(1, n // (2 * jobs))))
 
 
 def forked() -> bool:

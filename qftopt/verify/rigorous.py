@@ -98,7 +98,7 @@ class RigorousReport:
         return asdict(self)
 
 
-def _serial(fn: Callable, data, n: int, jobs: int) -> list:
+def _serial(fn: Callable, data, n: int, jobs: int, chunksize: int = 1) -> list:
     return [fn(data, i) for i in range(n)]
 
 
@@ -114,8 +114,8 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
     max_boxes : at most this many box evaluations per branch and bound (over all passes): a budget that does not
         depend on the machine's speed, for results that are the same everywhere (with a time limit that is not hit).
     jobs : worker processes, through ``pmap``.
-    pmap : ``pmap(fn, data, n, jobs) -> [fn(data, i) for i in range(n)]`` on worker processes, e.g.
-        :func:`qftopt.parallel.pmap`; serial if None.
+    pmap : ``pmap(fn, data, n, jobs, chunksize=1) -> [fn(data, i) for i in range(n)]`` on worker processes, each
+        taking one item at a time, e.g. :func:`qftopt.parallel.pmap`; serial if None.
     methods : the techniques used (all by default).
     """
     t0 = time.perf_counter()
@@ -138,11 +138,13 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
         if not first and left_time < MIN_PASS:
             break
         first = False
-        order = sorted(boxes, key=lambda i: (keys[i].form != "high", i))  # the tails are quick
+        # the most open boxes first, the tails (one box each, quick) last: each worker takes the next search when it is
+        # free, so the pass ends about when its work divided by the jobs is done
+        order = sorted(boxes, key=lambda i: (keys[i].form == "high", -boxes[i][2].size, i))
         budget = max(left_time, 0.0) * min(jobs, len(order)) / len(order)
         cap = [np.inf if max_boxes is None else max_boxes - used[i] for i in order]
         data = (problem, design, methods, progress, [(keys[i], *boxes[i], budget, cap[j]) for j, i in enumerate(order)])
-        results = (pmap or _serial)(_search, data, len(order), jobs)
+        results = (pmap or _serial)(_search, data, len(order), jobs, chunksize=1)
         for i, res in zip(order, results):
             out = outcomes[keys[i].job]
             if isinstance(res, str):
