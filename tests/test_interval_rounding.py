@@ -1,7 +1,8 @@
 """The interval backend's outward rounding contains the exact result over the whole double range.
 
-The bounds are rounded by arithmetic (x +/- (|x| eps + 2^-1074)), not by numpy.nextafter: these tests check that
-against exact rational arithmetic (:class:`fractions.Fraction`) at exact rational points of random intervals
+The bounds are rounded by numpy.nextafter on small arrays and by arithmetic (x +/- (|x| eps + 2^-1074)) on large ones
+(``interval.NEXTAFTER_BELOW``): these tests check both, each operand an array of 1 or of NEXTAFTER_BELOW copies, against
+exact rational arithmetic (:class:`fractions.Fraction`) at exact rational points of random intervals
 (endpoints among them), with the operands drawn over subnormals, zeros of both signs, normals and values near the
 overflow threshold, where a rounding by arithmetic can go wrong.
 """
@@ -24,11 +25,12 @@ edges = st.sampled_from([0.0, -0.0, TINY, -TINY, 2.2250738585072014e-308, -2.225
 doubles = st.one_of(st.floats(allow_nan=False, allow_infinity=False), st.floats(-1e-300, 1e-300), edges,
                     st.floats(-1e3, 1e3))
 shares = st.fractions(0, 1, max_denominator=10**6)
+sizes = st.sampled_from([1, iv.NEXTAFTER_BELOW])  # the two roundings: numpy.nextafter and arithmetic
 
 
-def _interval(a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+def _interval(a: float, b: float, n: int = 1) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = min(a, b), max(a, b)
-    return np.array([lo]), np.array([hi])
+    return np.full(n, lo), np.full(n, hi)
 
 
 def _point(iv_: tuple, share: Fraction) -> Fraction:
@@ -45,9 +47,9 @@ def _contains(bounds: tuple, z: Fraction) -> bool:
 
 
 @settings(max_examples=200, deadline=None)
-@given(a=doubles, b=doubles, c=doubles, d=doubles, s=shares, t=shares)
-def test_real_operations_contain_the_exact_result(a, b, c, d, s, t):
-    x, y = _interval(a, b), _interval(c, d)
+@given(a=doubles, b=doubles, c=doubles, d=doubles, s=shares, t=shares, n=sizes)
+def test_real_operations_contain_the_exact_result(a, b, c, d, s, t, n):
+    x, y = _interval(a, b, n), _interval(c, d, n)
     p, q = _point(x, s), _point(y, t)
     with np.errstate(all="ignore"):
         assert _contains(iv.radd(x, y), p + q)
@@ -62,9 +64,9 @@ def test_real_operations_contain_the_exact_result(a, b, c, d, s, t):
 
 
 @settings(max_examples=200, deadline=None)
-@given(a=doubles, k=doubles)
-def test_a_point_factor_contains_the_exact_product(a, k):
-    x = (np.array([a]), np.array([a]))
+@given(a=doubles, k=doubles, n=sizes)
+def test_a_point_factor_contains_the_exact_product(a, k, n):
+    x = _interval(a, a, n)
     with np.errstate(all="ignore"):
         assert _contains(iv.rmul(x, (k, k)), Fraction(a) * Fraction(k))
 
@@ -77,10 +79,12 @@ def test_an_overflow_is_not_rounded_past_the_exact_value(a):
         x = np.float64(-MAX) + np.float64(-abs(a))
         y = np.float64(MAX) + np.float64(abs(a))
     z = -Fraction(MAX) - abs(Fraction(a))
-    assert Fraction(float(iv._up(x))) >= z
-    assert Fraction(float(iv._dn(y))) <= -z
-    assert iv._up(np.float64(np.inf)) == np.inf and iv._dn(np.float64(-np.inf)) == -np.inf
-    assert np.isnan(iv._up(np.float64(np.nan)))
+    for n in (1, iv.NEXTAFTER_BELOW):
+        up, dn = (lambda v, n=n: iv._up(np.full(n, v))[0]), (lambda v, n=n: iv._dn(np.full(n, v))[0])
+        assert Fraction(float(up(x))) >= z
+        assert Fraction(float(dn(y))) <= -z
+        assert up(np.inf) == np.inf and dn(-np.inf) == -np.inf
+        assert np.isnan(up(np.nan))
 
 
 small = st.one_of(st.floats(-1e6, 1e6), st.floats(-1e-150, 1e-150), edges.filter(lambda v: abs(v) <= 1))
@@ -88,10 +92,10 @@ small = st.one_of(st.floats(-1e6, 1e6), st.floats(-1e-150, 1e-150), edges.filter
 
 @settings(max_examples=200, deadline=None)
 @given(xr=st.tuples(small, small), xi=st.tuples(small, small), yr=st.tuples(small, small),
-       yi=st.tuples(small, small), s=st.tuples(shares, shares, shares, shares))
-def test_complex_operations_contain_the_exact_result(xr, xi, yr, yi, s):
-    X = iv.CI(_interval(*xr), _interval(*xi))
-    Y = iv.CI(_interval(*yr), _interval(*yi))
+       yi=st.tuples(small, small), s=st.tuples(shares, shares, shares, shares), n=sizes)
+def test_complex_operations_contain_the_exact_result(xr, xi, yr, yi, s, n):
+    X = iv.CI(_interval(*xr, n), _interval(*xi, n))
+    Y = iv.CI(_interval(*yr, n), _interval(*yi, n))
     p = (_point(X.re, s[0]), _point(X.im, s[1]))
     q = (_point(Y.re, s[2]), _point(Y.im, s[3]))
     with np.errstate(all="ignore"):

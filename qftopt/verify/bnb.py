@@ -43,6 +43,11 @@ SPLIT_AT_ZERO = 1.0 / 16
 # P1 sensitivity, 20 s left 43 % of the volume at 8 decades, 1.5 % at 0.25 and none at 0.05.
 FREQUENCY_UNIT = 0.05
 MAX_LEVELS = 3  # a box splits into at most 2^3 parts at once
+# few boxes open: each splits into up to 2^MAX_LEVELS parts at once, so that the next batch holds about FILL boxes.
+# A batch costs a fixed part (the Python walk of the trees: on the pump a batch of 8 boxes costs 90 ms, of 512 210 ms,
+# of 4096 740 ms) and a part per box; filling batches up to BATCH split many boxes whose halves would have been proved
+# (the pump's proof: 377 660 boxes with 4096, 200 096 with 1024, in 1.3x less processor time)
+FILL = 1024
 TAYLOR_NEAR = 1e-3  # the Taylor form at t = 0 is tried on boxes whose centre is this near the bound (dB or relative)
 
 
@@ -172,8 +177,7 @@ def run(task: Task, budget: float, max_boxes: float = np.inf, progress: Callable
                 reduced += int(face.sum())
                 lo, hi, vol, smear = lo[:, ~face], hi[:, ~face], vol[~face], smear[:, ~face]
         if lo.shape[1]:
-            # few boxes open: a batch of them costs as much as a full one, so split each into more parts at once
-            levels = int(np.clip(np.log2(BATCH / max(n_open + lo.shape[1], 1)), 1, MAX_LEVELS))
+            levels = int(np.clip(np.log2(FILL / max(n_open + lo.shape[1], 1)), 1, MAX_LEVELS))
             (p_lo, p_hi, p_vol), flat = _split(task, lo, hi, vol, smear, levels)
             if flat[2].size:
                 stuck.append(flat)

@@ -36,20 +36,28 @@ _TINY = 5e-324  # the smallest subnormal, 2^-1074
 _MAX = np.finfo(float).max
 
 
+NEXTAFTER_BELOW = 512  # arrays smaller than this are rounded by numpy.nextafter (one call, not six)
+
+
 def _up(x):
     """An upper bound of the exact result z of one IEEE operation (+ - * / sqrt) that rounded to x.
 
-    Round to nearest: |z - x| <= |x| 2^-53 for a normal x, and at most half the subnormal spacing 2^-1074 below;
-    x + (|x| eps + 2^-1074) rounds to at least the next float above x, which is >= z. Arithmetic, not
-    numpy.nextafter (seven times slower); the bound is an ulp wider at most. The step is capped at 1e300 (above
-    the largest ulp, 2^971) so that x = inf stays inf (not inf - inf), and an overflow to -inf (whose exact z is
-    finite) is raised to -MAX, as nextafter(-inf, inf) would; nan stays nan.
+    Round to nearest: |z - x| <= half an ulp of x, so the next float above x, numpy.nextafter(x, inf), is >= z (of
+    an overflow to -inf, whose exact z is finite, it is -MAX; inf and nan stay). It is one call, but one libm call per
+    element: on an array of NEXTAFTER_BELOW elements or more, arithmetic is faster (x + (|x| eps + 2^-1074) rounds to
+    at least the next float above x: |z - x| <= |x| 2^-53 for a normal x, and at most half the subnormal spacing
+    2^-1074 below), an ulp wider at most. Its step is capped at 1e300 (above the largest ulp, 2^971) so that x = inf
+    stays inf (not inf - inf), and an overflow to -inf is raised to -MAX, as nextafter would; nan stays nan.
     """
+    if np.size(x) < NEXTAFTER_BELOW:
+        return np.nextafter(x, INF)
     return np.maximum(x + (np.minimum(np.abs(x) * _EPS, 1e300) + _TINY), -_MAX)
 
 
 def _dn(x):
     """A lower bound, as :func:`_up` (an overflow to +inf is lowered to MAX)."""
+    if np.size(x) < NEXTAFTER_BELOW:
+        return np.nextafter(x, -INF)
     return np.minimum(x - (np.minimum(np.abs(x) * _EPS, 1e300) + _TINY), _MAX)
 
 
