@@ -86,14 +86,28 @@ def _nan_wide(lo, hi):
     return lo, hi
 
 
+def _nonneg(x) -> bool:
+    """Every entry of x is >= 0 (a nan: no)."""
+    return bool((x.min() if isinstance(x, np.ndarray) else np.min(x)) >= 0)
+
+
 def rmul(a, b):
-    """[a] * [b]; 0 * inf (nan) widens to the whole line. A point factor (a number) takes two products, not four."""
+    """[a] * [b]; 0 * inf (nan) widens to the whole line. A point factor (a number) takes two products, not four;
+    a factor >= 0 over every box, three (a * b is then increasing in b: its bounds are at b's own), and two such
+    factors, two (half of the pump's products have a factor >= 0: magnitudes, frequencies)."""
     if _point(a):
         a, b = b, a
     with np.errstate(invalid="ignore", over="ignore"):
         if _point(b):
             x = b[0]
             lo, hi = (a[0] * x, a[1] * x) if x >= 0 else (a[1] * x, a[0] * x)
+        elif (b_pos := _nonneg(b[0])) or _nonneg(a[0]):
+            if b_pos:
+                a, b = b, a
+            if b_pos and _nonneg(b[0]):
+                lo, hi = a[0] * b[0], a[1] * b[1]
+            else:
+                lo, hi = np.minimum(a[0] * b[0], a[1] * b[0]), np.maximum(a[0] * b[1], a[1] * b[1])
         else:
             p1, p2, p3, p4 = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
             lo = np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))
