@@ -214,6 +214,18 @@ def test_a_box_budget_leaves_an_unresolved_fraction():
     assert all(o.boxes <= 60 * len([k for k in en.keys(prob) if k.job == j]) for j, o in enumerate(report.specs))
 
 
+def test_a_search_that_will_not_close_in_the_time_left_stops_early():
+    """The projection at the last pass's rate for the rest of the volume (figures typed here): 10 % of the volume in
+    2 s leaves 40 % for at least 8 s."""
+    assert rg.hopeless(0.5, 0.4, 2.0, 10.0) == ""
+    assert "would take at least 8 s, more than the 5 s left" in rg.hopeless(0.5, 0.4, 2.0, 5.0)
+    assert "resolved none of the volume" in rg.hopeless(0.4, 0.4, 2.0, 100.0)
+    assert rg.hopeless(0.5, 0.0, 2.0, 1.0) == ""  # closed
+    assert rg.hopeless(0.4, 0.4, 0.1, 100.0) == ""  # too short a pass to judge
+    assert rg.hopeless(0.4, 0.4, 2.0, np.inf) == ""  # a box budget, no time limit
+    assert rg.hopeless(0.4, 0.4, 2.0, 0.2) == ""  # no further pass would run: the time limit ends it
+
+
 def test_a_delay_plant_is_unresolved_with_its_reason():
     prob = pb.from_dict({
         "name": "delay", "plants": [{"name": "P", "tf": "exp(-0.1*s)/(s + 1)"}], "grid": {"design": [0.1, 1.0]},

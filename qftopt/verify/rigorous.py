@@ -29,7 +29,8 @@ one member's poles are computed in floating point (the certificate's), and the r
 Scheduling: every (spec, model, side, frequency form) is one branch and bound. In a pass each gets an equal
 share of the time left (times ``jobs``, the worker processes that run them side by side through the ``pmap``
 passed in, e.g. :func:`qftopt.parallel.pmap`); the time that proved ones leave
-goes, in further passes, to the unresolved ones, which resume their boxes. Workers get the problem, the design
+goes, in further passes, to the unresolved ones, which resume their boxes; one that at its last pass's rate would
+not close in the time left stops early, unresolved with that reason (:func:`hopeless`). Workers get the problem, the design
 and the boxes as data and rebuild their enclosures, so they run under spawn as under fork. A budget of boxes
 (``max_boxes``) instead of seconds gives the same result on any machine.
 """
@@ -54,6 +55,27 @@ TIME_LIMIT = 60.0  # s, default of --time-limit
 MIN_PASS = 0.5  # s: no further pass with less time left
 VANISHING = 1e-6  # an excess above -VANISHING at w -> 0 is a margin that vanishes there (tracking with integral action)
 DESCRIBE = 4096  # boxes left whose centres the report of an unresolved spec evaluates
+
+
+def hopeless(before: float, after: float, seconds: float, left: float) -> str:
+    """Why a search whose open volume went from ``before`` to ``after`` in its last pass of ``seconds`` will not close
+    in the ``left`` seconds of the time limit, or '' if it may (or if the pass was shorter than MIN_PASS, or no further
+    pass would run: then the time limit ends it).
+
+    The projection is optimistic: the search's last pass at the same rate for the rest (the volume left is the
+    hardest, and is resolved ever more slowly), on one process of its own. A search that resolved nothing, or would
+    take longer than the time left even so, stops and stays unresolved: it gives its time to the others.
+    """
+    done = before - after
+    if not after > 0 or seconds < MIN_PASS or not MIN_PASS < left < np.inf:  # too short a pass to judge; or no time
+        return ""
+    if done <= 0:
+        return f"stopped early: its last pass of {seconds:.2g} s resolved none of the volume left"
+    need = after / done * seconds
+    if need <= left:
+        return ""
+    return (f"stopped early: at its last pass's rate ({100 * done:.2g} % of the volume in {seconds:.2g} s), the "
+            f"{100 * after:.2g} % left would take at least {need:.3g} s, more than the {left:.3g} s left")
 
 
 @dataclass
@@ -132,12 +154,13 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
     boxes = {i: (t.lo, t.hi, t.vol) for i, t in enumerate(tasks)}  # the open boxes of each unfinished search
     used = np.zeros(len(keys), dtype=np.int64)
     unsupported = np.zeros(len(outcomes))
-    first = True
+    stopped = {}  # the open boxes of the searches stopped early (:func:`hopeless`)
+    pass_no = 0
     while boxes:
         left_time = time_limit - (time.perf_counter() - t0)
-        if not first and left_time < MIN_PASS:
+        if pass_no and left_time < MIN_PASS:
             break
-        first = False
+        pass_no += 1
         # the most open boxes first, the tails (one box each, quick) last: each worker takes the next search when it is
         # free, so the pass ends about when its work divided by the jobs is done
         order = sorted(boxes, key=lambda i: (keys[i].form == "high", -boxes[i][2].size, i))
@@ -145,6 +168,7 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
         cap = [np.inf if max_boxes is None else max_boxes - used[i] for i in order]
         data = (problem, design, methods, progress, [(keys[i], *boxes[i], budget, cap[j]) for j, i in enumerate(order)])
         results = (pmap or _serial)(_search, data, len(order), jobs, chunksize=1)
+        ends = t0 + time_limit
         for i, res in zip(order, results):
             out = outcomes[keys[i].job]
             if isinstance(res, str):
@@ -158,8 +182,15 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
             if res.point is not None and out.status != "violated":
                 out.status, out.point = "violated", _point(problem, tasks[i], res)
                 out.reason = "the NumPy backend exceeds the bound at this point"
+            # judged from its second pass on: a first pass of a fraction of a second may split and prove nothing yet
+            why = "" if pass_no == 1 else hopeless(boxes[i][2].sum() / total[keys[i].job],
+                                                   res.vol.sum() / total[keys[i].job], res.seconds,
+                                                   ends - time.perf_counter())
             boxes[i] = (res.lo, res.hi, res.vol)
-            if res.vol.size == 0 or out.status == "violated":
+            if why and out.status != "violated":
+                stopped[i] = boxes[i]
+                out.reason = f"{problem.plants[keys[i].model].name}: {why}"
+            if res.vol.size == 0 or out.status == "violated" or why:
                 del boxes[i]
         for i in [i for i in boxes if outcomes[keys[i].job].status == "violated"]:
             del boxes[i]
@@ -168,6 +199,7 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
                   file=sys.stderr, flush=True)
         if max_boxes is not None and all(used[i] >= max_boxes for i in boxes):
             break
+    boxes.update(stopped)
     for j, out in enumerate(outcomes):
         if out.status == "violated":
             continue
