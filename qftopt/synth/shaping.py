@@ -303,9 +303,10 @@ def _estimate(problem, layout, X, L1, phase, corners, x_ref, n_rows, work: Stage
     d = work.data
     w = d["w"]
     bounds = window_bounds(problem, d["family"], w, phase, n_phase=n_rows, f_ceiling=d["f_ceiling"], work=work)
-    a_lo, _ = allowed_gains(bounds, L1, phase)
+    a_lo, a_hi = allowed_gains(bounds, L1, phase)
     clear = np.any(~np.isnan(a_lo), axis=1)  # the stability test is for shapes that clear the bounds
-    unstable = unstable_gains(problem, layout, d["family"], X[clear], work=work)
+    # and for the gains they leave: elsewhere a gain is forbidden whether the loop is stable or not
+    unstable = unstable_gains(problem, layout, d["family"], X[clear], work=work, allowed=(a_lo[clear], a_hi[clear]))
     if unstable is not None:
         full = [np.full((X.shape[0], max(u.shape[1], 1)), np.nan) for u in unstable]
         for f, u in zip(full, unstable):
