@@ -68,6 +68,10 @@ def _cpu(report) -> float:
     return sum(o.cpu for o in [*report.specs, report.stability])
 
 
+def _boxes(report) -> int:
+    return sum(o.boxes for o in [*report.specs, report.stability])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("pairs", nargs="*", help="PROBLEM.toml DESIGN.json pairs (default: the bundled problems)")
@@ -98,8 +102,9 @@ def main() -> None:
         olds = [*before.specs, before.stability] if before else [None] * len(rows)
         for o, b in zip(rows, olds):
             print(_row(problem, label, o, b), flush=True)
-        print(f"| {problem.name} | {label} | (all) | {'PROVED' if before and before.ok else ''} | | "
-              f"{_cpu(before) if before else 0:.1f} | | {'PROVED' if after.ok else 'not proved'} | | "
+        print(f"| {problem.name} | {label} | (all) | {'PROVED' if before and before.ok else ''} | "
+              f"{_boxes(before) if before else ''} | {_cpu(before) if before else 0:.1f} | | "
+              f"{'PROVED' if after.ok else 'not proved'} | {_boxes(after)} | "
               f"{_cpu(after):.1f} | | wall {wall:.1f} s, load {load:.1f} at the start |", flush=True)
 
 
