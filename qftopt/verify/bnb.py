@@ -44,9 +44,10 @@ SPLIT_AT_ZERO = 1.0 / 16
 FREQUENCY_UNIT = 0.05
 MAX_LEVELS = 3  # a box splits into at most 2^3 parts at once
 # few boxes open: each splits into up to 2^MAX_LEVELS parts at once, so that the next batch holds about FILL boxes.
-# A batch costs a fixed part (the Python walk of the trees: on the pump a batch of 8 boxes costs 90 ms, of 512 210 ms,
-# of 4096 740 ms) and a part per box; filling batches up to BATCH split many boxes whose halves would have been proved
-# (the pump's proof: 377 660 boxes with 4096, 200 096 with 1024, in 1.3x less processor time)
+# A batch costs a fixed part (the Python walk of the trees: on the pump's tracking a batch of 8 boxes costs 55 ms, of
+# 4096 420 ms) and a part per box; FILL is about the boxes whose part equals the fixed one. Filling batches up to BATCH
+# split many boxes whose halves would have been proved: the pump's proof takes 377 660 boxes with 4096, 200 096 with
+# 1024 (processor time 93 -> 66 s at load 9 with the four-product interval multiplication, about 60 s both with today's)
 FILL = 1024
 TAYLOR_NEAR = 1e-3  # the Taylor form at t = 0 is tried on boxes whose centre is this near the bound (dB or relative)
 
