@@ -217,13 +217,19 @@ def test_a_box_budget_leaves_an_unresolved_fraction():
 def test_a_search_that_will_not_close_in_the_time_left_stops_early():
     """The projection at the last pass's rate for the rest of the volume (figures typed here): 10 % of the volume in
     2 s leaves 40 % for at least 8 s."""
-    assert rg.hopeless(0.5, 0.4, 2.0, 10.0) == ""
-    assert "would take at least 8 s, more than the 5 s left" in rg.hopeless(0.5, 0.4, 2.0, 5.0)
-    assert "resolved none of the volume" in rg.hopeless(0.4, 0.4, 2.0, 100.0)
-    assert rg.hopeless(0.5, 0.0, 2.0, 1.0) == ""  # closed
-    assert rg.hopeless(0.4, 0.4, 0.1, 100.0) == ""  # too short a pass to judge
-    assert rg.hopeless(0.4, 0.4, 2.0, np.inf) == ""  # a box budget, no time limit
-    assert rg.hopeless(0.4, 0.4, 2.0, 0.2) == ""  # no further pass would run: the time limit ends it
+    assert rg.projection(0.5, 0.4, 2.0) == pytest.approx(8.0)
+    assert rg.projection(0.4, 0.4, 2.0) == np.inf  # resolved nothing
+    assert rg.projection(0.5, 0.0, 2.0) == 0.0  # closed
+    assert rg.projection(0.5, 0.4, 0.1) == 0.0  # too short a pass to judge
+    assert rg.hopeless({0: 8.0, 1: 3.0}, 10.0, 2) == {}
+    alone = rg.hopeless({0: 8.0, 1: 3.0, 2: np.inf}, 7.0, 2)
+    assert set(alone) == {0, 2} and "needs at least 8 s, more than the 7 s left" in alone[0]
+    assert "resolved none" in alone[2]
+    together = rg.hopeless({0: 6.0, 1: 5.0, 2: 4.0}, 7.0, 2)  # 15 s of work, 14 s on two processes
+    assert set(together) == {0, 1, 2} and "need at least 15 s of processor time" in together[1]
+    assert rg.hopeless({0: 6.0, 1: 5.0, 2: 4.0}, 7.0, 3) == {}
+    assert rg.hopeless({0: np.inf}, np.inf, 2) == {}  # a box budget, no time limit
+    assert rg.hopeless({0: np.inf}, 0.2, 2) == {}  # no further pass would run: the time limit ends it
 
 
 def test_a_delay_plant_is_unresolved_with_its_reason():

@@ -27,10 +27,11 @@ depend continuously on the parameters of a connected box, so no member has a roo
 one member's poles are computed in floating point (the certificate's), and the report says so.
 
 Scheduling: every (spec, model, side, frequency form) is one branch and bound. In a pass each gets an equal
-share of the time left (times ``jobs``, the worker processes that run them side by side through the ``pmap``
-passed in, e.g. :func:`qftopt.parallel.pmap`); the time that proved ones leave
-goes, in further passes, to the unresolved ones, which resume their boxes; one that at its last pass's rate would
-not close in the time left stops early, unresolved with that reason (:func:`hopeless`). Workers get the problem, the design
+share of the half of the time left (PASS_SHARE, times ``jobs``, the worker processes that run them side by side through the
+``pmap`` passed in, e.g. :func:`qftopt.parallel.pmap`); the time that proved ones leave goes, in further passes, to
+the unresolved ones, which resume their boxes. From the second pass on, a search that at its last pass's rate would
+not close in the time left stops early, unresolved with that reason, and so do all when together they would not
+(:func:`hopeless`). Workers get the problem, the design
 and the boxes as data and rebuild their enclosures, so they run under spawn as under fork. A budget of boxes
 (``max_boxes``) instead of seconds gives the same result on any machine.
 """
@@ -49,33 +50,48 @@ from ..qft import family as fam
 from . import bnb
 from . import enclosures as en
 from . import interval as iv
+from .interval import INF
 
 TOLERANCE = bnb.TOLERANCE
 TIME_LIMIT = 60.0  # s, default of --time-limit
 MIN_PASS = 0.5  # s: no further pass with less time left
+PASS_SHARE = 0.5  # a pass has this share of the time left: the rates it measures tell which searches cannot close
 VANISHING = 1e-6  # an excess above -VANISHING at w -> 0 is a margin that vanishes there (tracking with integral action)
 DESCRIBE = 4096  # boxes left whose centres the report of an unresolved spec evaluates
 
 
-def hopeless(before: float, after: float, seconds: float, left: float) -> str:
-    """Why a search whose open volume went from ``before`` to ``after`` in its last pass of ``seconds`` will not close
-    in the ``left`` seconds of the time limit, or '' if it may (or if the pass was shorter than MIN_PASS, or no further
-    pass would run: then the time limit ends it).
-
-    The projection is optimistic: the search's last pass at the same rate for the rest (the volume left is the
-    hardest, and is resolved ever more slowly), on one process of its own. A search that resolved nothing, or would
-    take longer than the time left even so, stops and stays unresolved: it gives its time to the others.
-    """
+def projection(before: float, after: float, seconds: float) -> float:
+    """Seconds that a search whose open volume went from ``before`` to ``after`` in its last pass of ``seconds`` needs
+    for the rest, at that pass's rate: 0 if it closed or the pass was shorter than MIN_PASS (too short to judge), inf
+    if it resolved nothing. Optimistic: the volume left is the hardest, and is resolved ever more slowly."""
+    if not after > 0 or seconds < MIN_PASS:
+        return 0.0
     done = before - after
-    if not after > 0 or seconds < MIN_PASS or not MIN_PASS < left < np.inf:  # too short a pass to judge; or no time
-        return ""
-    if done <= 0:
-        return f"stopped early: its last pass of {seconds:.2g} s resolved none of the volume left"
-    need = after / done * seconds
-    if need <= left:
-        return ""
-    return (f"stopped early: at its last pass's rate ({100 * done:.2g} % of the volume in {seconds:.2g} s), the "
-            f"{100 * after:.2g} % left would take at least {need:.3g} s, more than the {left:.3g} s left")
+    return after / done * seconds if done > 0 else INF
+
+
+def hopeless(needs: dict, left: float, jobs: int) -> dict:
+    """The searches that will not close in the ``left`` seconds of the time limit, with why: {search: reason}.
+
+    ``needs``: {search: its :func:`projection`}. A search that needs more than the time left (on one process of its
+    own) stops; if the others together need more than the time left on ``jobs`` processes, the proof cannot close
+    and they all stop. Nothing stops without a time limit, or when no further pass would run (the limit ends it).
+    """
+    if not MIN_PASS < left < INF:
+        return {}
+    out = {}
+    for i, need in needs.items():
+        if need > left:
+            out[i] = ("stopped early: its last pass resolved none of the volume left" if need == INF else
+                      f"stopped early: at its last pass's rate it needs at least {need:.3g} s, more than the "
+                      f"{left:.3g} s left")
+    rest = [i for i in needs if i not in out]
+    total = sum(needs[i] for i in rest)
+    if rest and total > left * min(jobs, len(rest)):
+        why = (f"stopped early: at their last pass's rates the {len(rest)} searches left need at least {total:.3g} s "
+               f"of processor time, more than the {left:.3g} s left on {min(jobs, len(rest))} processes")
+        out.update({i: why for i in rest})
+    return out
 
 
 @dataclass
@@ -155,6 +171,7 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
     used = np.zeros(len(keys), dtype=np.int64)
     unsupported = np.zeros(len(outcomes))
     stopped = {}  # the open boxes of the searches stopped early (:func:`hopeless`)
+    needs = {}  # each search's projection of the time it needs (:func:`projection`)
     pass_no = 0
     while boxes:
         left_time = time_limit - (time.perf_counter() - t0)
@@ -164,11 +181,10 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
         # the most open boxes first, the tails (one box each, quick) last: each worker takes the next search when it is
         # free, so the pass ends about when its work divided by the jobs is done
         order = sorted(boxes, key=lambda i: (keys[i].form == "high", -boxes[i][2].size, i))
-        budget = max(left_time, 0.0) * min(jobs, len(order)) / len(order)
+        budget = max(left_time, 0.0) * min(jobs, len(order)) / len(order) * PASS_SHARE
         cap = [np.inf if max_boxes is None else max_boxes - used[i] for i in order]
         data = (problem, design, methods, progress, [(keys[i], *boxes[i], budget, cap[j]) for j, i in enumerate(order)])
         results = (pmap or _serial)(_search, data, len(order), jobs, chunksize=1)
-        ends = t0 + time_limit
         for i, res in zip(order, results):
             out = outcomes[keys[i].job]
             if isinstance(res, str):
@@ -182,18 +198,17 @@ def prove(problem: Problem, design, time_limit: float = TIME_LIMIT, progress: bo
             if res.point is not None and out.status != "violated":
                 out.status, out.point = "violated", _point(problem, tasks[i], res)
                 out.reason = "the NumPy backend exceeds the bound at this point"
-            # judged from its second pass on: a first pass of a fraction of a second may split and prove nothing yet
-            why = "" if pass_no == 1 else hopeless(boxes[i][2].sum() / total[keys[i].job],
-                                                   res.vol.sum() / total[keys[i].job], res.seconds,
-                                                   ends - time.perf_counter())
+            needs[i] = projection(boxes[i][2].sum() / total[keys[i].job], res.vol.sum() / total[keys[i].job],
+                                  res.seconds)
             boxes[i] = (res.lo, res.hi, res.vol)
-            if why and out.status != "violated":
-                stopped[i] = boxes[i]
-                out.reason = f"{problem.plants[keys[i].model].name}: {why}"
-            if res.vol.size == 0 or out.status == "violated" or why:
+            if res.vol.size == 0 or out.status == "violated":
                 del boxes[i]
         for i in [i for i in boxes if outcomes[keys[i].job].status == "violated"]:
             del boxes[i]
+        if pass_no > 1:  # the first pass's rates are those of its easy start
+            for i, why in hopeless({i: needs[i] for i in boxes}, t0 + time_limit - time.perf_counter(), jobs).items():
+                outcomes[keys[i].job].reason = f"{problem.plants[keys[i].model].name}: {why}"
+                stopped[i] = boxes.pop(i)
         if progress:
             print("\r" + "; ".join(f"{o.name}: {o.boxes} boxes" for o in outcomes).ljust(100)[:160], end="",
                   file=sys.stderr, flush=True)
