@@ -4,6 +4,7 @@ wall time, and the fraction of single starts that pass the screen.
 
     python benchmarks/cold_start.py [--starts 1,2,4,8,64] [--problems pump_actuator,...]
     python benchmarks/cold_start.py --optimality [--bound-seconds 60] [--problems ...]
+    python benchmarks/cold_start.py --polish [--problems ...] [--files a.toml,b.toml]
 
 Each solve runs in this process with the CLI's defaults otherwise (seed 0, 2 worker processes).
 
@@ -17,6 +18,11 @@ separately, on the prefilter (the relative degree unchanged, so
 the objective stays comparable), solved at default flags cold and warm from the bundled design (embedded
 with the extra zero cancelling the extra pole, :func:`qftopt.synth.start.embed`), each against the bundled
 objective: "never worse" holds within 0.05 dB. Wall times are loaded times: the `uptime` load is printed.
+
+``--polish`` prints, per problem (bundled, with their [reference] removed, and any problem files given), the
+default solve's status and objective, the feasible polish (:mod:`qftopt.synth.polish`): the objective it started
+from (the margin continuation's best level), where it ended, whether its design was kept (it passed the sampled
+certificate), its steps accepted of those tried, its seconds and why it stopped; and the continuation's levels.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from qftopt.problem import loader as pb
-from qftopt.synth import solve
+from qftopt.synth import polish, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -92,8 +98,9 @@ def _objective_db(sol) -> str:
 
 def _levels(sol) -> str:
     """The margin continuation's levels: margin dB: objective dB (or the level's status when not kept)."""
-    return "; ".join(("given" if m["db"] is None else f"{m['db']:.2g}") + ": " + (f"{DB * m['objective']:.3f}" if m["status"] == "kept" else m["status"])
-                     for m in sol.margins)
+    return "; ".join(("polish" if "polish" in m else "given" if m["db"] is None else f"{m['db']:.2g}") + ": "
+                     + (f"{DB * m['objective']:.3f}" if m["status"] == "kept" else m["status"])
+                     + (f" ({m['seconds']:.1f} s)" if m["seconds"] else "") for m in sol.margins)
 
 
 def optimality(names: list[str], bound_seconds: float, prove_time: float | None = None) -> None:
@@ -137,6 +144,28 @@ def optimality(names: list[str], bound_seconds: float, prove_time: float | None 
                   f"{_objective_db(warm)} | {', '.join('yes' if o else 'no' for o in ok)} | {_load()} |", flush=True)
 
 
+def polish_table(items: list[tuple[str, pb.Problem]], prove_time: float | None) -> None:
+    """The table of ``--polish``: each problem solved at the CLI's defaults (``prove_time``: None for solve's)."""
+    proof = {} if prove_time is None else {"prove_time": prove_time}
+    print("| problem | status | objective dB | polish from dB | polish to dB | polish | steps accepted/tried | "
+          "polish s | stopped | levels (margin dB: objective dB) | solve s | load |")
+    print("|---|---|---:|---:|---:|---|---:|---:|---|---|---:|---|")
+    for name, problem in items:
+        t0 = time.perf_counter()
+        sol = solve(problem, jobs=2, reduced=True, **proof)
+        wall = time.perf_counter() - t0
+        runs = [m for m in sol.margins if "polish" in m]
+        if not runs:
+            print(f"| {name} | {sol.describe()} | {_objective_db(sol)} | | | none | | | | {_levels(sol)} | "
+                  f"{wall:.1f} | {_load()} |", flush=True)
+            continue
+        for m in runs:  # one per candidate that stood
+            q = m["polish"]
+            print(f"| {name} | {sol.status} | {_objective_db(sol)} | {DB * q['before']:.4f} | {DB * q['after']:.4f} | "
+                  f"{m['status']} | {q['accepted']}/{q['steps']} | {m['seconds']:.1f} | {q['reason']} | "
+                  f"{_levels(sol)} | {wall:.1f} | {_load()} |", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--starts", default="1,2,4,8,64")
@@ -147,7 +176,19 @@ def main() -> None:
     ap.add_argument("--prove-time", type=float, default=None,
                     help="seconds for the interval proof of each solve (default: none, the synthesis alone is timed; "
                          "with --optimality: solve's default)")
+    ap.add_argument("--polish", action="store_true", help="the feasible polish's gain per problem")
+    ap.add_argument("--files", default="", help="with --polish: comma-separated problem files besides the bundled")
+    ap.add_argument("--polish-seconds", type=float, default=None,
+                    help="the polish's budget in every solve (0: none, for a baseline; default: solve's)")
     args = ap.parse_args()
+    if args.polish_seconds is not None:
+        polish.SECONDS = args.polish_seconds
+    if args.polish:
+        names = (args.problems or BUNDLED).split(",") if args.problems != "" else []
+        items = [(n, dataclasses.replace(pb.load(ROOT / "problems" / f"{n}.toml"), reference=None)) for n in names]
+        items += [(Path(f).stem, pb.load(f)) for f in args.files.split(",") if f]
+        polish_table(items, args.prove_time)
+        return
     if args.optimality:
         optimality((args.problems or BUNDLED).split(","), args.bound_seconds, args.prove_time)
         return

@@ -149,7 +149,7 @@ def nyquist_applies(screen: Screen, layout: Layout) -> bool:
     return nyquist.applies(screen.family, layout.controller.structure.integrators, float(screen.w[0]))
 
 
-def _blocks(problem: Problem, screen: Screen, ws: WorkingSet, spread_k: int | None = None) -> list[nlp.SpecBlock]:
+def nlp_blocks(problem: Problem, screen: Screen, ws: WorkingSet, spread_k: int | None = None) -> list[nlp.SpecBlock]:
     blocks = []
     for k, spec in enumerate(problem.specs):
         if k == spread_k:  # spread mode: the pairs of plants in place of the tracking spec's pairs
@@ -238,7 +238,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
     region, since_full = None, 0
     for index in range(MAX_ROUNDS):
         solved_pairs = ws.size
-        blocks, keys = _blocks(problem, screen, ws, spread_k), ws.block_keys(noise_block, spread_k)
+        blocks, keys = nlp_blocks(problem, screen, ws, spread_k), ws.block_keys(noise_block, spread_k)
         warm = multipliers.warm(keys, blocks) if WARM_ROUNDS and multipliers is not None and trust is None else None
         nres = nlp.solve(layout, blocks, x, obj.minimize, margin=margin.log2, share=margin.share,
                          frequency=obj.frequency, x_ref=x_ref, warm=warm, trust=trust, fixed=fixed)
@@ -254,10 +254,10 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
         unstable = np.nonzero(~(maxre <= -problem.grid.min_decay))[0]
         # pairs far from binding leave before the violators join (a violated one comes back, and stays)
         dropped = ws.shrink(keys, nres.slack, spread_k) if nres.success and unstable.size == 0 else 0
-        added = _add_violators(problem, screen, layout, xd, ws, excess, unstable)
+        added = add_violators(problem, screen, layout, xd, ws, excess, unstable)
         if focused and added == 0:  # nothing new near the last worst points: the round ends with a full screen
             focused, excess = False, _screen(problem, screen, layout, xd, spread_k)
-            added = _add_violators(problem, screen, layout, xd, ws, excess, unstable)
+            added = add_violators(problem, screen, layout, xd, ws, excess, unstable)
         worst = [e.worst for e in excess]
         if progress:
             for k, e in enumerate(excess):
@@ -378,7 +378,9 @@ def _add_worst(ws: WorkingSet, k: int, e: RowWorst, w: np.ndarray) -> int:
     return added
 
 
-def _add_violators(problem, screen, layout, x, ws, excess, unstable) -> int:
+def add_violators(problem, screen, layout, x, ws, excess, unstable) -> int:
+    """Add the worst violators of each spec (``excess``, a screen of ``x``) to ``ws``, and for each row in
+    ``unstable`` its critical frequency (the minimum of |1 + L|) to every stability and sensitivity spec's pairs."""
     added = sum(_add_worst(ws, k, e, screen.w) for k, e in enumerate(excess))
     if unstable.size:
         loop = screen.loop(layout, x, unstable)

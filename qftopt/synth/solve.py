@@ -33,13 +33,13 @@ from ..problem.model import Problem
 from ..qft import family as fam
 from ..verify import verdict
 from ..verify.sampled import Report, certify
-from . import degenerate, exchange, margins
+from . import degenerate, exchange, margins, polish
 from . import incumbent as inc
 from .frequencies import spec_edges
 from .lowerbound import LowerBound, lower_bound
 from .reduced import reduced_start
 from .screen import Screen
-from .start import design_point, initial_points, reference_point
+from .start import design_point, fallback_points, initial_points, reference_point
 from .structure import Layout
 
 
@@ -93,6 +93,7 @@ MIN_PROVE = 0.5  # s: no proof with less budget left
 # at a vanishing margin the proof either closes about as fast or not at all (the pump's 0.002 dB design leaves 25 %
 # of tracking open after 415 s, where its 0.02 dB design is proved in 63 s idle), and the design proved stays
 FINER_PROOF_SHARE = 0.5
+POLISH_TRIES = 3  # polishes of one design: the later ones with the points where the certificate refuted the earlier
 FINER_PROOF_MIN = 5.0  # s: but at least this (a small problem's proofs take a second or less)
 
 
@@ -151,6 +152,13 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         t_reduced = time.perf_counter() - t1
     x0, stage = initial_points(problem, layout, screen, max(1, starts) + extra, seed, x_ref=ref_point,
                                progress=progress, initial=x_init, jobs=jobs)
+    fallback = not x0  # the global stage's test is conservative (the design frequencies, a nominal loop and
+    # the QFT bounds' discretisation): the exchange loop still tries the controllers nearest to meeting the specs
+    if fallback:
+        x0 = fallback_points(problem, layout, screen, max(1, starts), seed)
+        if progress:
+            progress(f"the global stage found no start: the exchange loop tries {len(x0)} fallback starts "
+                     f"(the controllers of a small scan nearest to meeting the specs)")
     t_setup = time.perf_counter() - t0
     if not x0:
         why = f"none of {stage.shapes} shapes of the controller structure has a stable nominal loop that clears the QFT bounds"
@@ -239,6 +247,9 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     failed = min(results, key=lambda r: (r.binding[0]["excess"] if r.binding else np.inf))
     infeasible = sum(r.status == "locally infeasible" for r in results)
     reason = f"locally infeasible from {infeasible} starts" if infeasible == len(results) else ""
+    if fallback:
+        reason = (f"no shape of the global stage has a stable nominal loop that clears the QFT bounds, and the exchange "
+                  f"loop did not converge from {len(results)} fallback starts" + (f" ({reason})" if reason else ""))
     if refuted:
         reason = f"the interval proof refuted {refuted} designs that passed the sampled check"
     return Solution(verdict.NOT_CONVERGED, None, report, results, timings, binding=binding or failed.binding,
@@ -263,14 +274,55 @@ def _levels(problem: Problem, layout: Layout, screen: Screen, sol: Solution, x_r
     sol.margins = [{**first, "status": "kept", "objective": float(sol.best.objective), "seconds": 0.0}] + [
         lv.to_dict() for lv in levels]
     out = [sol]
+
+    def level(r: exchange.StartResult, design: Design, report: Report) -> Solution:
+        return dataclasses.replace(sol, design=design, report=report, best=r,
+                                   degenerate=layout.at_box_edge(r.x[: layout.size]),
+                                   changes=layout.changes(r.x[: layout.size], ref) if sol.changes
+                                   and not sol.resolved else sol.changes)
+
     for lv in levels:
         if lv.status == "kept":
-            r = lv.result
-            out.append(dataclasses.replace(sol, design=lv.design, report=lv.report, best=r,
-                                           degenerate=layout.at_box_edge(r.x[: layout.size]),
-                                           changes=layout.changes(r.x[: layout.size], ref) if sol.changes
-                                           and not sol.resolved else sol.changes))
-    return out
+            out.append(level(lv.result, lv.design, lv.report))
+    if polish.SECONDS > 0 and polish.applies(problem):
+        _polish(problem, layout, screen, sol, out, check, level, x_ref, progress, polish.SECONDS)
+    return out  # every level shares ``sol.margins`` (dataclasses.replace copies the reference)
+
+
+def _polish(problem: Problem, layout: Layout, screen: Screen, sol: Solution, out: list[Solution], check, level,
+            x_ref, progress, seconds: float) -> None:
+    """The feasible polish (:mod:`.polish`) of the last of ``out`` (the margin continuation's best level) within
+    ``seconds``: a design it returns that passes the sampled certificate (``check``) is appended to ``out`` (made by
+    ``level``); one the certificate fails is polished again from the same start, with the certificate's worst
+    points in the working set, while the time lasts. Each polish is recorded in ``sol.margins``."""
+    t0 = time.perf_counter()
+    start, points = out[-1].best, []
+    for _ in range(POLISH_TRIES):
+        t1 = time.perf_counter()
+        got = polish.polish(problem, layout, screen, start, x_ref, progress, seconds=seconds - (t1 - t0),
+                            points=points)
+        entry = {**polish.MARGIN.to_dict(), "status": "no step accepted", "objective": got.after, "seconds": 0.0,
+                 "polish": got.to_dict()}
+        new = []
+        if got.result is not None:
+            design, report = check(got.result)
+            entry["status"] = "kept" if report.ok else "certificate failed"
+            if report.ok:
+                out.append(level(got.result, design, report))
+            else:
+                new = polish.report_points(problem, report)
+                if progress:
+                    progress("polish: the sampled certificate fails: "
+                             + "; ".join(_where(b) for b in _report_binding(report)))
+        entry["seconds"] = time.perf_counter() - t1
+        sol.margins.append(entry)
+        if progress:
+            progress(f"polish: {entry['status']}, objective {got.before:.6g} -> {got.after:.6g}, {got.accepted} of "
+                     f"{got.steps} steps accepted ({entry['seconds']:.1f} s; {got.reason})")
+        if not new or time.perf_counter() - t0 >= seconds:
+            break
+        points = points + new
+    sol.timings["polish"] = sol.timings.get("polish", 0.0) + time.perf_counter() - t0
 
 
 def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budget: dict, x_ref, progress,
@@ -281,13 +333,14 @@ def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budg
     (proved, or verified with the proof's unresolved fractions), False if a refutation could not be answered
     (``sol.binding`` says why)."""
     timings = sol.timings
-    mine = budget["left"] if cap is None else min(budget["left"], cap)
-    for _ in range(MAX_REFUTATIONS):
+    capped = cap is not None and cap < budget["left"]  # the cap, not the solve's budget, limits this design
+    mine = min(budget["left"], cap) if capped else budget["left"]
+    first = mine
+    for tries in range(MAX_REFUTATIONS):
         if mine < MIN_PROVE:
             if budget["total"] > 0:
-                why = (f"{max(budget['left'], 0):.2g} s of its {budget['total']:g} s were left" if cap is None
-                       or budget["left"] <= cap else f"a smaller margin's design gets {cap:.2g} s")
-                sol.report.notes.append(f"the interval proof did not run on this design: {why}")
+                sol.report.notes.append(_not_proved(budget["total"], cap if capped else None, first - mine,
+                                                    max(mine, 0.0), tries))
             sol.status = sol.report.status
             return True
         if progress:
@@ -329,6 +382,23 @@ def _prove(problem: Problem, layout: Layout, screen: Screen, sol: Solution, budg
         if sol.changes and x_ref is not None:
             sol.changes = layout.changes(r.x[: layout.size], x_ref)
     return False
+
+
+def _not_proved(total: float, cap: float | None, spent: float, left: float, refuted: int) -> str:
+    """Why the interval proof did not run on a design, in plain words: the limit it ran into (the solve's proof
+    budget ``total``, or a smaller margin's ``cap``) and where that time went (``spent`` s on ``refuted`` proofs
+    that refuted earlier versions of the design; ``left`` s remained)."""
+    if cap is not None:
+        limit = (f"a smaller margin's design gets at most {cap:.2g} s of proof ({FINER_PROOF_SHARE:g} x the time "
+                 f"the proof of the design it would replace took, at least {FINER_PROOF_MIN:g} s), since the design "
+                 f"proved before it stays if this one is not proved")
+    else:
+        limit = f"the solve's proof budget (prove_time) is {total:g} s and the proofs before used it"
+    need = f"less than the {MIN_PROVE:g} s a proof needs"
+    went = (f"{spent:.2g} s went to {refuted} proof{'s' if refuted != 1 else ''} that refuted earlier versions of "
+            f"this design (each answered by the exchange loop), and {left:.2g} s were left, {need}" if refuted
+            else f"{left:.2g} s were left, {need}")
+    return f"the interval proof did not run on this design: {limit}; {went}"
 
 
 def _bound(problem: Problem, sol: Solution, seconds: float | None, progress) -> None:

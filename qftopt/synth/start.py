@@ -18,8 +18,9 @@ from ..errors import ProblemError
 from ..lti.design import Design, reference
 from ..lti.tf import TF
 from ..problem.model import Problem
+from ..qft.family import NotRational
 from . import shaping
-from .screen import Screen
+from .screen import Region, Screen
 from .structure import Block, Layout
 
 
@@ -91,3 +92,63 @@ def initial_points(problem: Problem, layout: Layout, screen: Screen, n: int, see
     stage = shaping.run(problem, layout, screen, max(0, n - len(out)), seed=seed, x_ref=x_ref, taken=out,
                         progress=progress, jobs=jobs)
     return out + stage.starts, stage
+
+
+FALLBACK_SHAPES_LOG2 = 6  # shapes of the fallback starts' scan
+FALLBACK_GAINS_DB = np.linspace(-40.0, 40.0, 17)  # gains about the one of unit nominal loop gain mid-band
+FALLBACK_FULL = 4  # candidates per start wanted that get a screen of the whole family
+
+
+def fallback_points(problem: Problem, layout: Layout, screen: Screen, n: int, seed: int) -> list[np.ndarray]:
+    """Up to ``n`` starts for the exchange loop when the global stage found none: the controllers (shape and
+    gain) nearest to meeting the specs, with the walk's prefilter guess. A small Sobol set of shapes, each at
+    FALLBACK_GAINS_DB about the gain that puts the first nominal loop at 0 dB mid-band, is ranked on the nominal
+    plants (stable nominal loops first, then the least worst excess in dB over every spec); the best
+    ``FALLBACK_FULL * n`` are ranked again on the whole screen (fewest unstable loops, then least excess), and
+    the first ``n`` that differ by NEAR from each other are the starts. A guess, not a test: the exchange loop
+    decides, and a failure stays local (``not converged``)."""
+    from .shapes import draw_shapes
+    from .walk import NEAR, prefilter_guess
+
+    block = layout.controller
+    wd = np.asarray(problem.grid.design, dtype=float)
+    X = draw_shapes(block, (wd[0], wd[-1]), FALLBACK_SHAPES_LOG2, seed)
+    nominal = np.asarray(screen.family.nominal_rows, dtype=int)
+    if block.free_gain:
+        wc = float(np.sqrt(wd[0] * wd[-1]))
+        j = int(np.clip(np.searchsorted(screen.w, wc), 0, screen.w.size - 1))
+        P0H = screen.P[nominal[0], j] * screen.H[j]
+        with np.errstate(all="ignore"):
+            level = -np.log(np.abs(block.evaluate(X.T, 1j * screen.w[j]) * P0H))
+        X = np.repeat(X, FALLBACK_GAINS_DB.size, axis=0)
+        X[:, 0] = np.repeat(level, FALLBACK_GAINS_DB.size) + np.tile(FALLBACK_GAINS_DB / 20 * np.log(10), level.size)
+        X = X[np.isfinite(X[:, 0])]
+    guess = prefilter_guess(layout, wd)
+    full = [np.concatenate([xg, guess]) for xg in X]
+    region = Region(nominal, np.arange(screen.w.size))
+
+    def worst_db(x: np.ndarray, where: Region | None) -> float:
+        return max(_db(problem.specs[k], e.worst) for k, e in enumerate(screen.excess(layout, x, where)))
+
+    def unstable(xg: np.ndarray, rows: np.ndarray | None) -> int:
+        try:
+            return int(np.sum(~(screen.max_real_part(block.to_tf(xg), rows) <= -problem.grid.min_decay)))
+        except NotRational:
+            return 0
+
+    first = sorted(range(len(full)), key=lambda i: (unstable(X[i], nominal) > 0, worst_db(full[i], region)))
+    second = sorted(first[: FALLBACK_FULL * n], key=lambda i: (unstable(X[i], None), worst_db(full[i], None)))
+    out: list[np.ndarray] = []
+    for i in second:
+        if len(out) >= n:
+            break
+        if all(np.linalg.norm(X[i] - y[: block.size]) >= NEAR for y in out):
+            out.append(layout.clip(full[i]))
+    return out
+
+
+def _db(spec, excess: float) -> float:
+    """A spec's excess in dB (tracking's already is; a magnitude spec's is a ratio minus 1)."""
+    if spec.kind == "tracking" or not np.isfinite(excess):
+        return excess
+    return float(20 * np.log10(max(1 + excess, 1e-300)))

@@ -56,7 +56,7 @@ class WorkingSet:
         return len({r for p in self.pairs for r, _ in p} | {r for i, k, _ in self.spread for r in (i, k)})
 
     def block_keys(self, noise_block: bool, spread_k: int | None) -> list[list]:
-        """The pairs of each NLP block in its order (:func:`.exchange._blocks`): the specs' (spread mode: the
+        """The pairs of each NLP block in its order (:func:`.exchange.nlp_blocks`): the specs' (spread mode: the
         spread pairs at ``spread_k``), the noise epigraph's if ``noise_block``, the Nyquist and the side pairs."""
         keys = [list(self.spread) if k == spread_k else list(self.pairs[k]) for k in range(self.n_specs)]
         return keys + ([list(self.pairs[self.noise])] if noise_block else []) + [list(self.pairs[self.nyquist]),
