@@ -166,3 +166,75 @@ def test_a_richer_structure_never_ends_worse(ridge):
     assert sol.ok and certify(rich, sol.design).ok
     assert sol.design.controller.zeros.size == 2 and sol.design.controller.poles.size == 2  # the richer structure
     assert DB * np.log(sol.design.controller.gain) <= DB * objective + 0.01
+
+
+def _polish_setup(problem, design):
+    """The screen of the solve and the exchange loop's starting data at ``design`` (no round solved)."""
+    from qftopt.qft import family as fam
+    from qftopt.synth import exchange
+    from qftopt.synth.frequencies import subset
+    from qftopt.synth.screen import Screen
+    from qftopt.synth.solve import screen_frequencies
+    from qftopt.synth.start import design_point
+    from qftopt.synth.structure import Layout
+
+    layout = Layout.of(problem.controller, problem.prefilter)
+    family = fam.build(problem, problem.grid.check_parameter_points)
+    screen = Screen(problem, family, screen_frequencies(problem))
+    x0 = design_point(layout, design)
+    ws = exchange.initial_working_set(problem, screen, layout, x0, exchange.nyquist_applies(screen, layout))
+    r = exchange.StartResult(0, "screened", x0, float(layout.controller.log_hf_gain(x0)), [], [], 0.0, ws,
+                             subset(family, np.arange(0)))
+    return layout, screen, r
+
+
+def test_the_polish_moves_a_conservative_design_to_the_scans_edge(ridge):
+    """From a design 1 dB above the scan's edge (the same zero, gain x 1.12: feasible by the typed scan), the polish
+    steps down the ridge to within 0.01 dB of the scan's edge design; every accepted step passed the screen, so the
+    design it returns meets both specs on the check grid by the typed brute force, and its certificate passes."""
+    from qftopt.synth import polish
+
+    problem, design, objective = ridge
+    z = -float(design.controller.zeros[0].real)
+    k = float(design.controller.gain) * z * 10 ** (1 / 20)  # G = k (s/z + 1)/s: k_hf = k/z, 1 dB up
+    assert excess(np.array([k]), np.array([z]))[0] <= 1 and stable(k, z)  # a feasible start, by the scan's own test
+    start = Design(TF(np.array([-z]), np.array([0.0]), k / z), design.prefilter)
+    layout, screen, r = _polish_setup(problem, start)
+    got = polish.polish(problem, layout, screen, r, seconds=120)
+    assert got.result is not None and got.accepted >= 1
+    assert DB * got.before == pytest.approx(DB * objective + 1, abs=1e-6)
+    assert DB * got.after <= DB * objective + 0.01
+    x = got.result.x
+    g = layout.controller.to_tf(x[: layout.size])
+    k_new, z_new = float(g.gain) * -float(g.zeros[0].real), -float(g.zeros[0].real)
+    assert excess(np.array([k_new]), np.array([z_new]))[0] <= 1 and stable(k_new, z_new)
+    assert certify(problem, Design(g, design.prefilter)).ok
+    assert screen.family.size == 81  # the screen is left as it was
+
+
+def test_the_polish_never_returns_a_design_the_screen_fails(ridge, monkeypatch):
+    """With no margin in its NLP (so that a step lands on working pairs' bounds and the excess between them shows),
+    every design the polish accepts still passes the typed brute force on the check grid: the screen, not the NLP,
+    accepts a step."""
+    from qftopt.synth import exchange, polish
+
+    problem, design, objective = ridge
+    monkeypatch.setattr(polish, "MARGIN", exchange.Margin(0.0, 0.0))
+    z = -float(design.controller.zeros[0].real)
+    k = float(design.controller.gain) * z * 10 ** (1 / 20)
+    layout, screen, r = _polish_setup(problem, Design(TF(np.array([-z]), np.array([0.0]), k / z), design.prefilter))
+    accepted = []
+    original = polish.Multipliers
+
+    def spy(keys, res):  # built exactly when a step is accepted: record its design
+        accepted.append(res.x[: layout.size].copy())
+        return original(keys, res)
+
+    monkeypatch.setattr(polish, "Multipliers", spy)
+    got = polish.polish(problem, layout, screen, r, seconds=120)
+    assert len(accepted) == got.accepted
+    for x in accepted:
+        g = layout.controller.to_tf(x)
+        kk, zz = float(g.gain) * -float(g.zeros[0].real), -float(g.zeros[0].real)
+        assert excess(np.array([kk]), np.array([zz]))[0] <= 1 + 1e-12
+    assert DB * got.after >= DB * objective - 0.01  # and not below the scan's edge (which is on 100x the grid)

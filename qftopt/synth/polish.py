@@ -36,10 +36,10 @@ from .structure import Layout
 from .workingset import Multipliers
 
 SECONDS = 3.0  # the polish's time budget (s); a step already begun ends
-NEAR_DB = 0.1  # dB: a pair whose excess is within this of its bound (a relative 1.2 % on a magnitude spec) seeds
+NEAR_DB = 0.5  # dB: a pair whose excess is within this of its bound (a relative 5.9 % on a magnitude spec) seeds
 MAX_PAIRS = 200  # near-active pairs per spec and design, those of largest excess first
 TRUST0, TRUST_MAX, MIN_TRUST = 0.05, 1.0, 1e-4  # log units: the trust region's first, largest and last radius
-GROW, SHRINK = 2.0, 0.25  # its factor after an accepted and after a rejected step
+GROW, SHRINK = 2.0, 0.5  # its factor after an accepted and after a rejected step
 MAX_STEPS = 20
 IMPROVE = 1e-7  # natural log units: a step that improves the objective by less ends the polish
 # the NLP's margin: the steps are accepted by the screen, so the margin only needs to exceed IPOPT's constraint
@@ -172,7 +172,7 @@ def polish(problem: Problem, layout: Layout, screen: Screen, r: exchange.StartRe
     x, value = np.asarray(r.x, dtype=float), float(r.objective)
     before = value
     steps = accepted = 0
-    reason = "budget spent"
+    reason = f"{MAX_STEPS} steps"
     multipliers = r.multipliers
     ws = copy.deepcopy(r.working_set)
     crossing_rule = exchange.nyquist_applies(screen, layout)
@@ -191,6 +191,7 @@ def polish(problem: Problem, layout: Layout, screen: Screen, r: exchange.StartRe
         trust = TRUST0
         while steps < MAX_STEPS:
             if time.perf_counter() - t0 > seconds:
+                reason = "budget spent"
                 break
             if trust < MIN_TRUST:
                 reason = "trust region below its last radius"

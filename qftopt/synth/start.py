@@ -104,9 +104,9 @@ def fallback_points(problem: Problem, layout: Layout, screen: Screen, n: int, se
     gain) nearest to meeting the specs, with the walk's prefilter guess. A small Sobol set of shapes, each at
     FALLBACK_GAINS_DB about the gain that puts the first nominal loop at 0 dB mid-band, is ranked on the nominal
     plants (stable nominal loops first, then the least worst excess in dB over every spec); the best
-    ``FALLBACK_FULL * n`` are ranked again on the whole screen (fewest unstable loops, then least excess), and
-    the first ``n`` that differ by NEAR from each other are the starts. A guess, not a test: the exchange loop
-    decides, and a failure stays local (``not converged``)."""
+    ``FALLBACK_FULL * n`` that differ by NEAR from each other (log coordinates) are ranked again on the whole
+    screen (fewest unstable loops, then least excess), and the first ``n`` are the starts. A guess, not a test:
+    the exchange loop decides, and a failure stays local (``not converged``)."""
     from .shapes import draw_shapes
     from .walk import NEAR, prefilter_guess
 
@@ -137,14 +137,14 @@ def fallback_points(problem: Problem, layout: Layout, screen: Screen, n: int, se
             return 0
 
     first = sorted(range(len(full)), key=lambda i: (unstable(X[i], nominal) > 0, worst_db(full[i], region)))
-    second = sorted(first[: FALLBACK_FULL * n], key=lambda i: (unstable(X[i], None), worst_db(full[i], None)))
-    out: list[np.ndarray] = []
-    for i in second:
-        if len(out) >= n:
+    distinct: list[int] = []
+    for i in first:
+        if len(distinct) >= FALLBACK_FULL * n:
             break
-        if all(np.linalg.norm(X[i] - y[: block.size]) >= NEAR for y in out):
-            out.append(layout.clip(full[i]))
-    return out
+        if all(np.linalg.norm(X[i] - X[j]) >= NEAR for j in distinct):
+            distinct.append(i)
+    second = sorted(distinct, key=lambda i: (unstable(X[i], None), worst_db(full[i], None)))
+    return [layout.clip(full[i]) for i in second[:n]]
 
 
 def _db(spec, excess: float) -> float:
