@@ -238,3 +238,20 @@ def test_the_polish_never_returns_a_design_the_screen_fails(ridge, monkeypatch):
         kk, zz = float(g.gain) * -float(g.zeros[0].real), -float(g.zeros[0].real)
         assert excess(np.array([kk]), np.array([zz]))[0] <= 1 + 1e-12
     assert DB * got.after >= DB * objective - 0.01  # and not below the scan's edge (which is on 100x the grid)
+
+
+def test_with_no_start_from_the_global_stage_the_fallback_still_finds_the_ridge(ridge, monkeypatch):
+    """The global stage made to find nothing (as on a problem where its nominal test is conservative): the exchange
+    loop from the fallback starts ends certified, meets both specs by the typed brute force, and comes within 0.5 dB
+    of the scan's edge design."""
+    from qftopt.synth import shaping
+
+    problem, _, objective = ridge
+    monkeypatch.setattr(shaping, "run", lambda *a, **k: shaping.StageResult([], 4096, 0, 0, 0.0, np.inf, []))
+    sol = qftopt.solve(problem, starts=2, jobs=1, prove_time=None, bound_time=None)
+    assert sol.ok and certify(problem, sol.design).ok
+    g = sol.design.controller
+    z = -float(g.zeros[0].real)
+    k = float(g.gain) * z
+    assert excess(np.array([k]), np.array([z]))[0] <= 1 and stable(k, z)
+    assert DB * np.log(g.gain) <= DB * objective + 0.5

@@ -4,7 +4,7 @@ The exchange loop's NLP holds every constraint MARGIN_DB (0.02 dB) to spare, and
 5 % of the window between its bounds, so that the dense certificate, which has no margin, passes between
 working points. On a narrow feasible ridge those margins decide where the design ends. From a certified
 design, the loop is resumed (its working set, screen plants and multipliers) at each level of LEVELS in turn,
-the margins shrinking geometrically down to the certificate's own tolerance; a level's design is kept only if
+the margins shrunk tenfold; a level's design is kept only if
 it passes the screen and the sampled certificate and is better than the level before (:func:`.incumbent.rank`),
 and the continuation stops at the first level not kept. The caller proves the levels kept from the largest
 margin down (at a tracking margin of 1e-8 dB the interval proof may not close) and keeps a smaller margin's
@@ -21,14 +21,16 @@ import numpy as np
 
 from ..lti.design import Design
 from ..problem.model import Problem
-from ..verify.sampled import TOLERANCE, Report
+from ..verify.sampled import Report
 from . import exchange
 from . import incumbent as inc
 from .screen import Screen
 from .structure import Layout
 
-CERTIFICATE_DB = float(20 * np.log10(1 + TOLERANCE))  # the sampled certificate's tolerance on a magnitude spec, in dB
-LEVELS = (exchange.Margin(0.002, 0.005), exchange.Margin(CERTIFICATE_DB, 0.0005))  # after the default's
+# after the default's. A last level at the certificate's own tolerance (1e-9, 0.05 % of the window) was never
+# kept on a bundled problem (its loop never passed the screen; up to 6 s under load); the feasible polish
+# (:mod:`.polish`) goes on from the best level kept instead
+LEVELS = (exchange.Margin(0.002, 0.005),)
 
 
 @dataclass

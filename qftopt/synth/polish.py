@@ -37,7 +37,7 @@ from .workingset import Multipliers
 
 SECONDS = 3.0  # the polish's time budget (s); a step already begun ends
 NEAR_DB = 0.5  # dB: a pair whose excess is within this of its bound (a relative 5.9 % on a magnitude spec) seeds
-MAX_PAIRS = 200  # near-active pairs per spec and design, those of largest excess first
+MAX_PAIRS = 100  # near-active pairs per spec and design, those of largest excess first
 TRUST0, TRUST_MAX, MIN_TRUST = 0.05, 1.0, 1e-4  # log units: the trust region's first, largest and last radius
 GROW, SHRINK = 2.0, 0.5  # its factor after an accepted and after a rejected step
 MAX_STEPS = 20

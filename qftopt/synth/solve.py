@@ -232,7 +232,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
             if stands and lv.refuted:
                 break  # the next levels were solved without the counterexample, which would refute them too
             if stands and cap is not None and lv.status != verdict.PROVED:
-                break  # a smaller margin's proof did not close within its cap: a still smaller one's would not either
+                break  # a smaller margin's proof did not close within its cap: a still smaller one's is unlikely to
         if chosen is None:
             continue
         got = inc.stood_rank(problem, layout, chosen.best, chosen.resolved)
