@@ -114,7 +114,7 @@ def optimality(names: list[str], bound_seconds: float, prove_time: float | None 
         problem = dataclasses.replace(pb.load(ROOT / "problems" / f"{name}.toml"), reference=None)
         t0 = time.perf_counter()
         # solve's own bound: of the structure the design has (a design with corners removed at the box edge has its own)
-        sol = solve(problem, jobs=2, bound_time=bound_seconds, reduced=True, **proof)
+        sol = solve(problem, jobs=2, bound_time=bound_seconds, reduced=True, polish_time=polish.SECONDS, **proof)
         t1 = time.perf_counter()
         solved[name] = (problem, sol)
         if not sol.ok:
@@ -137,22 +137,23 @@ def optimality(names: list[str], bound_seconds: float, prove_time: float | None 
             continue
         for which in ("controller", "prefilter"):
             rich = richer(problem, which)
-            cold = solve(rich, jobs=2, reduced=True, **proof)
-            warm = solve(rich, jobs=2, initial=sol.design, **proof)
+            cold = solve(rich, jobs=2, reduced=True, polish_time=polish.SECONDS, **proof)
+            warm = solve(rich, jobs=2, initial=sol.design, polish_time=polish.SECONDS, **proof)
             ok = [r.ok and DB * (r.best.objective - sol.best.objective) <= WORSE_DB for r in (warm, cold)]
             print(f"| {name} | {which} +1 zero +1 pole | {_objective_db(sol)} | {_objective_db(cold)} | "
                   f"{_objective_db(warm)} | {', '.join('yes' if o else 'no' for o in ok)} | {_load()} |", flush=True)
 
 
-def polish_table(items: list[tuple[str, pb.Problem]], prove_time: float | None) -> None:
-    """The table of ``--polish``: each problem solved at the CLI's defaults (``prove_time``: None for solve's)."""
+def polish_table(items: list[tuple[str, pb.Problem]], prove_time: float | None, seconds: float) -> None:
+    """The table of ``--polish``: each problem solved at the CLI's defaults (``prove_time``: None for solve's),
+    with ``seconds`` for the polish."""
     proof = {} if prove_time is None else {"prove_time": prove_time}
     print("| problem | status | objective dB | polish from dB | polish to dB | polish | steps accepted/tried | "
           "polish s | stopped | levels (margin dB: objective dB) | solve s | load |")
     print("|---|---|---:|---:|---:|---|---:|---:|---|---|---:|---|")
     for name, problem in items:
         t0 = time.perf_counter()
-        sol = solve(problem, jobs=2, reduced=True, **proof)
+        sol = solve(problem, jobs=2, reduced=True, polish_time=seconds, **proof)
         wall = time.perf_counter() - t0
         runs = [m for m in sol.margins if "polish" in m]
         if not runs:
@@ -181,13 +182,11 @@ def main() -> None:
     ap.add_argument("--polish-seconds", type=float, default=None,
                     help="the polish's budget in every solve (0: none, for a baseline; default: solve's)")
     args = ap.parse_args()
-    if args.polish_seconds is not None:
-        polish.SECONDS = args.polish_seconds
     if args.polish:
         names = (args.problems or BUNDLED).split(",") if args.problems != "" else []
         items = [(n, dataclasses.replace(pb.load(ROOT / "problems" / f"{n}.toml"), reference=None)) for n in names]
         items += [(Path(f).stem, pb.load(f)) for f in args.files.split(",") if f]
-        polish_table(items, args.prove_time)
+        polish_table(items, args.prove_time, polish.SECONDS if args.polish_seconds is None else args.polish_seconds)
         return
     if args.optimality:
         optimality((args.problems or BUNDLED).split(","), args.bound_seconds, args.prove_time)
@@ -200,7 +199,8 @@ def main() -> None:
     for name, problem in variants(args.problems.split(",")):
         for n in counts if "," not in name else variant_counts:
             t0 = time.perf_counter()
-            sol = solve(problem, starts=n, seed=0, jobs=2, prove_time=args.prove_time, reduced=True)
+            sol = solve(problem, starts=n, seed=0, jobs=2, prove_time=args.prove_time, reduced=True,
+                        polish_time=polish.SECONDS)
             wall = time.perf_counter() - t0
             ok = sum(r.status == "screened" for r in sol.starts)
             print(f"| {name} | {n} | {sol.status} | {objective_text(problem, sol)} | {wall:.1f} | "

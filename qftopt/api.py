@@ -21,7 +21,7 @@ from .lti import design as dz
 from .lti.design import Design
 from .problem import loader as pb
 from .problem.model import Problem
-from .verify.verdict import BOUND_TIME, PROVE_TIME
+from .verify.verdict import BOUND_TIME, POLISH_TIME, PROVE_TIME
 
 if TYPE_CHECKING:
     from .synth import Solution
@@ -76,7 +76,7 @@ def _design(problem: Problem, design: Design | str | Path) -> Design:
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initial: Design | None = None,
           progress=None, prove_time: float | None = PROVE_TIME, bound_time: float | None = BOUND_TIME,
-          reduced: bool = True) -> Solution:
+          reduced: bool = True, polish_time: float | None = POLISH_TIME) -> Solution:
     """Synthesise, verify and prove a controller and prefilter (``qftopt solve``).
 
     Parameters
@@ -96,6 +96,9 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initi
     reduced : without ``initial``, first solve the structures with one real zero and one real pole fewer on
         the controller or the prefilter (no proof, no bound) and start from their best design too, so that a
         richer structure never ends worse than those (:mod:`qftopt.synth.reduced`); False skips them.
+    polish_time : seconds for the feasible polish of each design that passes the sampled check
+        (:mod:`qftopt.synth.polish`: trust-region steps from it, each accepted only if the dense screen passes);
+        None or 0: no polish.
 
     Returns
     -------
@@ -116,8 +119,10 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, initi
         raise ProblemError("prove_time", "must be a non-negative number of seconds")
     if bound_time is not None and not bound_time >= 0:
         raise ProblemError("bound_time", "must be a non-negative number of seconds")
+    if polish_time is not None and not polish_time >= 0:
+        raise ProblemError("polish_time", "must be a non-negative number of seconds")
     return _solve(problem, starts=int(starts), seed=int(seed), jobs=int(jobs), progress=progress, initial=initial,
-                  prove_time=prove_time, bound_time=bound_time, reduced=bool(reduced))
+                  prove_time=prove_time, bound_time=bound_time, reduced=bool(reduced), polish_time=polish_time)
 
 
 def certify(problem: Problem, design: Design | str | Path = "reference", prove_time: float | None = None,

@@ -18,7 +18,7 @@ from ..errors import ProblemError
 from ..problem import loader as pb
 from ..studies.designfile import solution_dict
 from ..studies.reports import dumps, format_report
-from ..verify.verdict import BOUND_TIME
+from ..verify.verdict import BOUND_TIME, POLISH_TIME
 from .options import EXIT, add_prove_flags, prove_time
 
 
@@ -77,7 +77,8 @@ def run(args) -> int:
 
     problem = _override_objective(pb.load(args.problem), args)
     sol = solve(problem, starts=args.starts, seed=args.seed, jobs=args.jobs, progress=_progress(args.quiet),
-                prove_time=budget, bound_time=None if args.no_bound else args.bound_time, reduced=not args.no_reduced)
+                prove_time=budget, bound_time=None if args.no_bound else args.bound_time, reduced=not args.no_reduced,
+                polish_time=POLISH_TIME)
     data = solution_dict(problem, sol, args.starts, args.seed)
     if sol.ok:
         Path(args.output).write_text(dumps(data) + "\n", encoding="utf-8")

@@ -192,7 +192,8 @@ def add_crossing_sides(screen: Screen, layout: Layout, x: np.ndarray, ws: Workin
     return added
 
 
-def _working_rows(ws: WorkingSet, screen: Screen) -> np.ndarray:
+def working_rows(ws: WorkingSet, screen: Screen) -> np.ndarray:
+    """The rows of every working pair and the nominal rows, sorted."""
     rows = {r for p in ws.pairs for r, _ in p} | {int(r) for r in screen.family.nominal_rows}
     return np.array(sorted(rows), dtype=int)
 
@@ -229,7 +230,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
     start_stable = np.all(screen.max_real_part(layout.controller.to_tf(x[: layout.size])) <= -problem.grid.min_decay)
     sides = not crossing_rule  # no crossing rule: keep every crossing on its side of -1
     if sides and start_stable:
-        add_crossing_sides(screen, layout, x[: layout.size], ws, _working_rows(ws, screen))
+        add_crossing_sides(screen, layout, x[: layout.size], ws, working_rows(ws, screen))
     nres = None
     failures = 0
     x_stable = x if start_stable else None
@@ -247,16 +248,16 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
         t0 = time.perf_counter()
         xd = x[: layout.size]
         focused = region is not None and since_full + 1 < FULL_EVERY
-        excess = _screen(problem, screen, layout, xd, spread_k, region if focused else None)
+        excess = screen_excess(problem, screen, layout, xd, spread_k, region if focused else None)
         if focused and max(e.worst for e in excess) <= 0:  # a round that may converge screens in full
-            focused, excess = False, _screen(problem, screen, layout, xd, spread_k)
+            focused, excess = False, screen_excess(problem, screen, layout, xd, spread_k)
         maxre = screen.max_real_part(layout.controller.to_tf(xd))
         unstable = np.nonzero(~(maxre <= -problem.grid.min_decay))[0]
         # pairs far from binding leave before the violators join (a violated one comes back, and stays)
         dropped = ws.shrink(keys, nres.slack, spread_k) if nres.success and unstable.size == 0 else 0
         added = add_violators(problem, screen, layout, xd, ws, excess, unstable)
         if focused and added == 0:  # nothing new near the last worst points: the round ends with a full screen
-            focused, excess = False, _screen(problem, screen, layout, xd, spread_k)
+            focused, excess = False, screen_excess(problem, screen, layout, xd, spread_k)
             added = add_violators(problem, screen, layout, xd, ws, excess, unstable)
         worst = [e.worst for e in excess]
         if progress:
@@ -267,11 +268,11 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
                              f"w={screen.w[j]:.4g}, {int((e.max > 0).sum())} plants violate"
                              + (" (focused screen)" if focused else ""))
         if sides and unstable.size == 0:
-            added += add_crossing_sides(screen, layout, xd, ws, _working_rows(ws, screen))
+            added += add_crossing_sides(screen, layout, xd, ws, working_rows(ws, screen))
         noise_added = _add_noise(problem, screen, layout, x, ws)
         nyq = screen.nyquist_excess(layout, xd, region if focused else None) if len(ws.pairs[ws.nyquist]) else None
         if nyq is not None:
-            added += _add_worst(ws, ws.nyquist, nyq, screen.w)
+            added += add_worst(ws, ws.nyquist, nyq, screen.w)
         if focused:
             since_full += 1
         else:
@@ -319,7 +320,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
             x = x_stable
     infeasible = nres is not None and nres.status == "Infeasible_Problem_Detected"
     if rounds and rounds[-1].focused:  # the binding specs come from a full screen
-        excess = _screen(problem, screen, layout, xd, spread_k)
+        excess = screen_excess(problem, screen, layout, xd, spread_k)
     # the last round's screen already belongs to the final x
     binding = ([] if fit_failure is None else [fit_failure]) + _binding(problem, screen, excess, maxre)
     return result("locally infeasible" if infeasible else "not converged", binding)
@@ -356,7 +357,7 @@ def resume(problem: Problem, layout: Layout, screen: Screen, r: StartResult, poi
     return out
 
 
-def _screen(problem: Problem, screen: Screen, layout: Layout, x: np.ndarray, spread_k: int | None,
+def screen_excess(problem: Problem, screen: Screen, layout: Layout, x: np.ndarray, spread_k: int | None,
             region=None) -> list[RowWorst]:
     """Every spec's excess on the screen (on ``region`` only, when given: :meth:`.screen.Screen.focus`)."""
     excess = screen.excess(layout, x, region)
@@ -365,7 +366,7 @@ def _screen(problem: Problem, screen: Screen, layout: Layout, x: np.ndarray, spr
     return excess
 
 
-def _add_worst(ws: WorkingSet, k: int, e: RowWorst, w: np.ndarray) -> int:
+def add_worst(ws: WorkingSet, k: int, e: RowWorst, w: np.ndarray) -> int:
     """Add the worst frequency of each of the ADD_PER_SPEC worst violating rows (spread mode: the extreme pair
     at each of the ADD_PER_SPEC worst frequencies)."""
     if isinstance(e, spreadmode.SpreadWorst):
@@ -381,7 +382,7 @@ def _add_worst(ws: WorkingSet, k: int, e: RowWorst, w: np.ndarray) -> int:
 def add_violators(problem, screen, layout, x, ws, excess, unstable) -> int:
     """Add the worst violators of each spec (``excess``, a screen of ``x``) to ``ws``, and for each row in
     ``unstable`` its critical frequency (the minimum of |1 + L|) to every stability and sensitivity spec's pairs."""
-    added = sum(_add_worst(ws, k, e, screen.w) for k, e in enumerate(excess))
+    added = sum(add_worst(ws, k, e, screen.w) for k, e in enumerate(excess))
     if unstable.size:
         loop = screen.loop(layout, x, unstable)
         crit = np.argmin(np.abs(1 + loop.L), axis=1)

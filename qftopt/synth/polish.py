@@ -6,11 +6,13 @@ working set with the design's near-active pairs over the whole screen grid (ever
 spec's excess is a local maximum along frequency within NEAR_DB of its bound, not only the design frequencies),
 then repeats: solve the NLP with every variable within a trust region of the current design (the layout's
 scaled coordinates: log units, a quarter of it for dampings, :func:`.nlp.solve`), screen the step densely (the
-grid, its peaks refined between grid frequencies, then the box search between grid plants), and accept it only if
-every spec holds and every closed loop is stable. An accepted step grows the trust region and
-adds the new design's near-active pairs; a rejected one shrinks it and adds the screen's violators (the exchange
-method's cut; the box search's plants join the screen). The polish stops when a step no longer improves the objective, the region has shrunk below
-MIN_TRUST, or its time budget is spent; the caller certifies the design it returns (:mod:`.solve`).
+grid, its peaks refined between grid frequencies, then the box search between grid plants), and accept it only
+if every spec holds and every closed loop is stable. An accepted step grows the trust region and adds the new
+design's near-active pairs; a rejected one shrinks it and adds the screen's violators (the exchange method's
+cut; the box search's plants join the screen). The polish stops when a step no longer improves the objective,
+the region has shrunk below MIN_TRUST, after MAX_STEPS steps, or when its time budget is spent; the caller
+certifies the design it returns (:mod:`.solve`), and polishes again with the certificate's worst points if it
+fails.
 
 Not for ``noise_effort`` (its objective, the dense noise peak, is an epigraph variable the working set only
 bounds from below) nor for a tracking spec in spread mode (the prefilter is fitted after the loop).
@@ -27,6 +29,7 @@ import numpy as np
 from ..problem.model import Problem
 from ..qft import dense
 from ..qft import specs as sp
+from ..verify import verdict
 from ..verify.boxsearch import BoxPoint, family_of
 from ..verify.sampled import Report
 from . import exchange, nlp, spreadmode
@@ -35,7 +38,7 @@ from .screen import CHUNK, Screen, pair_response
 from .structure import Layout
 from .workingset import Multipliers
 
-SECONDS = 3.0  # the polish's time budget (s); a step already begun ends
+SECONDS = verdict.POLISH_TIME  # the polish's time budget (s) in the API and the CLI; a step already begun ends
 NEAR_DB = 0.5  # dB: a pair whose excess is within this of its bound (a relative 5.9 % on a magnitude spec) seeds
 MAX_PAIRS = 100  # near-active pairs per spec and design, those of largest excess first
 TRUST0, TRUST_MAX, MIN_TRUST = 0.05, 1.0, 1e-4  # log units: the trust region's first, largest and last radius
@@ -209,7 +212,7 @@ def polish(problem: Problem, layout: Layout, screen: Screen, r: exchange.StartRe
                 reason = "no better step within the trust region"
                 break
             # the screen's grid, then its peaks refined between grid frequencies (as the certificate refines them)
-            excess = exchange._screen(problem, screen, layout, xd, None)
+            excess = exchange.screen_excess(problem, screen, layout, xd, None)
             unstable = np.nonzero(~(screen.max_real_part(layout.controller.to_tf(xd)) <= -problem.grid.min_decay))[0]
             nyq = screen.nyquist_excess(layout, xd) if crossing_rule and ws.pairs[ws.nyquist] else None
             peaks = near_active(problem, screen, layout, xd)
@@ -224,14 +227,14 @@ def polish(problem: Problem, layout: Layout, screen: Screen, r: exchange.StartRe
                 trust = min(trust * GROW, TRUST_MAX)
                 seed(peaks)
                 if not crossing_rule:
-                    exchange.add_crossing_sides(screen, layout, xd, ws, exchange._working_rows(ws, screen))
+                    exchange.add_crossing_sides(screen, layout, xd, ws, exchange.working_rows(ws, screen))
             else:
                 trust *= SHRINK
                 exchange.add_violators(problem, screen, layout, xd, ws, excess, unstable)
                 for k, (rows, w, e) in enumerate(peaks):
                     ws.add(k, rows[e > 0], w[e > 0])
                 if nyq is not None and nyq.worst > 0:
-                    exchange._add_worst(ws, ws.nyquist, nyq, screen.w)
+                    exchange.add_worst(ws, ws.nyquist, nyq, screen.w)
             if progress:
                 progress(f"polish step {steps}: {'accepted' if ok else 'rejected'}, objective {cand:.6g} "
                          f"(incumbent {value:.6g}), trust region {trust:.3g}, working set {ws.size} pairs")

@@ -109,7 +109,7 @@ def _run_start(s: dict, i: int) -> exchange.StartResult:
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progress=None,
           initial: Design | None = None, prove_time: float | None = verdict.PROVE_TIME,
-          bound_time: float | None = None, reduced: bool = False) -> Solution:
+          bound_time: float | None = None, reduced: bool = False, polish_time: float | None = None) -> Solution:
     """Synthesise a controller and prefilter for ``problem``, verify it and prove it.
 
     Parameters
@@ -132,6 +132,10 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         (:mod:`.reduced`, no proof, no bound) and start from the best of their designs too, so that a richer
         structure never ends worse than those. False here (the studies' many solves), True in
         :func:`qftopt.api.solve` and ``qftopt solve``.
+    polish_time : seconds for the feasible polish (:mod:`.polish`) of each design that passes the sampled check,
+        after the margin continuation (a step that has begun ends, and the certificate follows). None or 0 (the
+        default here, for the studies' many solves): no polish. :func:`qftopt.api.solve` and ``qftopt solve`` ask
+        for ``polish.SECONDS``.
     """
     t0 = time.perf_counter()
     layout = Layout.of(problem.controller, problem.prefilter)
@@ -214,7 +218,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
             return inc.rank(*work, lv.best.x, lv.best.objective)
 
         chosen, chosen_seconds = None, 0.0
-        for lv in _levels(*work, screen, sol, x_ref, progress, ref_point):
+        for lv in _levels(*work, screen, sol, x_ref, progress, ref_point, polish_time):
             if chosen is not None and not inc.better(level_rank(lv), level_rank(chosen)):
                 continue
             proved_before = timings["prove"]
@@ -250,8 +254,9 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     infeasible = sum(r.status == "locally infeasible" for r in results)
     reason = f"locally infeasible from {infeasible} starts" if infeasible == len(results) else ""
     if fallback:
-        reason = (f"no shape of the global stage has a stable nominal loop that clears the QFT bounds, and the exchange "
-                  f"loop did not converge from {len(results)} fallback starts" + (f" ({reason})" if reason else ""))
+        reason = (f"no shape of the global stage has a stable nominal loop that clears the QFT bounds, and the "
+                  f"exchange loop did not converge from {len(results)} fallback starts"
+                  + (f" ({reason})" if reason else ""))
     if refuted:
         reason = f"the interval proof refuted {refuted} designs that passed the sampled check"
     return Solution(verdict.NOT_CONVERGED, None, report, results, timings, binding=binding or failed.binding,
@@ -259,7 +264,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
 
 
 def _levels(problem: Problem, layout: Layout, screen: Screen, sol: Solution, x_ref, progress,
-            ref: np.ndarray | None) -> list[Solution]:
+            ref: np.ndarray | None, polish_time: float | None = None) -> list[Solution]:
     """``sol`` (verified), then the design of each level of the margin continuation that was kept
     (:func:`.margins.continuation`), best last; every one records the levels tried (``margins``). ``ref``: the
     [reference]'s point, for the changes."""
@@ -286,8 +291,8 @@ def _levels(problem: Problem, layout: Layout, screen: Screen, sol: Solution, x_r
     for lv in levels:
         if lv.status == "kept":
             out.append(level(lv.result, lv.design, lv.report))
-    if polish.SECONDS > 0 and polish.applies(problem):
-        _polish(problem, layout, screen, sol, out, check, level, x_ref, progress, polish.SECONDS)
+    if polish_time and polish.applies(problem):
+        _polish(problem, layout, screen, sol, out, check, level, x_ref, progress, polish_time)
     return out  # every level shares ``sol.margins`` (dataclasses.replace copies the reference)
 
 

@@ -30,6 +30,7 @@ PROVE_TIME = 120.0  # s: the default budget of the proof, in ``check`` and insid
 # s: the default budget of the lower bound that ``solve`` computes after the proof (qftopt.synth.lowerbound), a
 # sixth of PROVE_TIME: kept here beside it so that the CLI's parser reads it without importing the optimiser
 BOUND_TIME = 20.0
+POLISH_TIME = 3.0  # s: the default budget of solve's feasible polish (qftopt.synth.polish), for the same reason
 
 
 def prove(problem: Problem, design: Design, report: Report, time_limit: float, progress: bool = False,
