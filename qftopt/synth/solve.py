@@ -10,9 +10,11 @@ working set and the exchange loop goes on (an exact separation oracle), so the d
 or verified with the proof's unresolved fractions. The candidates (every start's screened result, and a warm
 start's own design) are examined best first, and the design that stands replaces the incumbent only if it is
 better (:mod:`.incumbent`): a warm start from a certified design never ends worse than it. A design that
-passes the sampled check is first re-solved with the NLP's margins shrunk (:mod:`.margins`); the levels kept are
-proved from the largest margin down, and a smaller margin's design replaces the one before if it stands, is
-better, and is proved unless the one before was not. With ``reduced``, the structures one real zero and pole
+passes the sampled check is first re-solved with the NLP's margins shrunk (:mod:`.margins`), then, with
+``polish_time``, polished by trust-region steps that each pass the dense screen (:mod:`.polish`); the levels kept
+are proved from the largest margin down, and a smaller margin's design replaces the one before if it stands, is
+better, and is proved unless the one before was not. When the global stage finds no start, the exchange loop
+runs from fallback starts (:func:`.start.fallback_points`) before the solve reports "not converged". With ``reduced``, the structures one real zero and pole
 smaller are solved first and their design is one more start (:mod:`.reduced`). Last, a lower
 bound on the objective over every certified design of the design's structure (:mod:`.lowerbound`) within
 its own budget gives the gap.
