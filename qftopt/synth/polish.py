@@ -44,6 +44,7 @@ MAX_PAIRS = 100  # near-active pairs per spec and design, those of largest exces
 TRUST0, TRUST_MAX, MIN_TRUST = 0.05, 1.0, 1e-4  # log units: the trust region's first, largest and last radius
 GROW, SHRINK = 2.0, 0.5  # its factor after an accepted and after a rejected step
 MAX_STEPS = 20
+WARM = True  # each step's NLP starts from the last accepted design's multipliers (a new pair's at zero)
 IMPROVE = 1e-7  # natural log units: a step that improves the objective by less ends the polish
 # the NLP's margin: the steps are accepted by the screen, so the margin only needs to exceed IPOPT's constraint
 # tolerance (1e-7 in log-squared units, about 4e-7 dB) and what the certificate's refinement between grid
@@ -201,8 +202,9 @@ def polish(problem: Problem, layout: Layout, screen: Screen, r: exchange.StartRe
                 break
             steps += 1
             blocks, keys = exchange.nlp_blocks(problem, screen, ws), ws.block_keys(False, None)
+            warm = multipliers.warm(keys, blocks) if WARM and multipliers is not None else None
             res = nlp.solve(layout, blocks, x, obj.minimize, margin=MARGIN.log2, share=MARGIN.share,
-                            frequency=obj.frequency, x_ref=x_ref, trust=trust)
+                            frequency=obj.frequency, x_ref=x_ref, trust=trust, warm=warm)
             xd = res.x[: layout.size]
             if not (res.success and np.all(np.isfinite(res.x))):
                 trust *= SHRINK
@@ -236,7 +238,7 @@ def polish(problem: Problem, layout: Layout, screen: Screen, r: exchange.StartRe
                 if nyq is not None and nyq.worst > 0:
                     exchange.add_worst(ws, ws.nyquist, nyq, screen.w)
             if progress:
-                progress(f"polish step {steps}: {'accepted' if ok else 'rejected'}, objective {cand:.6g} "
+                progress(f"polish step {steps}: {'accepted' if ok else 'rejected'} ({res.iterations} it), objective {cand:.6g} "
                          f"(incumbent {value:.6g}), trust region {trust:.3g}, working set {ws.size} pairs")
         added = subset(screen.family, np.arange(size, screen.family.size))
     finally:
