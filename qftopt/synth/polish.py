@@ -238,7 +238,8 @@ def polish(problem: Problem, layout: Layout, screen: Screen, r: exchange.StartRe
                 if nyq is not None and nyq.worst > 0:
                     exchange.add_worst(ws, ws.nyquist, nyq, screen.w)
             if progress:
-                progress(f"polish step {steps}: {'accepted' if ok else 'rejected'} ({res.iterations} it), objective {cand:.6g} "
+                progress(f"polish step {steps}: {'accepted' if ok else 'rejected'} ({res.iterations} it), "
+                         f"objective {cand:.6g} "
                          f"(incumbent {value:.6g}), trust region {trust:.3g}, working set {ws.size} pairs")
         added = subset(screen.family, np.arange(size, screen.family.size))
     finally:
