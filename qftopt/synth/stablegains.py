@@ -92,6 +92,8 @@ def _segments_unstable(problem: Problem, block: Block, X: np.ndarray, edges: np.
                        den_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Forbidden (unstable) gain segments (dB) between sorted ``edges`` (n, m), inf-padded, by one pole test
     of every nominal loop per segment (batched companion eigenvalues)."""
+    if X.shape[0] == 0:  # no shape to test (a reduced structure's stage where none clears the bounds)
+        return np.full((0, edges.shape[1] + 1), np.nan), np.full((0, edges.shape[1] + 1), np.nan)
     finite = np.isfinite(edges)
     lo_seg = np.concatenate([np.full((edges.shape[0], 1), -np.inf), edges], axis=1)
     hi_seg = np.concatenate([edges, np.full((edges.shape[0], 1), np.inf)], axis=1)
