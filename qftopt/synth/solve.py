@@ -95,6 +95,9 @@ MIN_PROVE = 0.5  # s: no proof with less budget left
 # at a vanishing margin the proof either closes about as fast or not at all (the pump's 0.002 dB design leaves 25 %
 # of tracking open after 415 s, where its 0.02 dB design is proved in 63 s idle), and the design proved stays
 FINER_PROOF_SHARE = 0.5
+# a smaller margin's (or the polish's) design is proved only if it improves on the proved design by more than this
+# (natural-log units of the objective: 0.01 dB of a gain); the polish's steps often gain a thousandth of a dB
+FINER_MIN_GAIN = 0.01 / (20 / np.log(10))
 POLISH_TRIES = 3  # polishes of one design: the later ones with the points where the certificate refuted the earlier
 FINER_PROOF_MIN = 5.0  # s: but at least this (a small problem's proofs take a second or less)
 
@@ -226,6 +229,9 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
             proved_before = timings["prove"]
             cap = (max(FINER_PROOF_SHARE * chosen_seconds, FINER_PROOF_MIN)
                    if chosen is not None and chosen.status == verdict.PROVED else None)
+            if cap is not None and level_rank(lv)[0] == level_rank(chosen)[0] \
+                    and level_rank(chosen)[1] - level_rank(lv)[1] < FINER_MIN_GAIN:
+                continue  # not worth its proof (at least FINER_PROOF_MIN): the proved design stays
             stands = _prove(*work, screen, lv, budget, x_ref, progress, cap=cap)
             if chosen is None:
                 chosen_seconds = timings["prove"] - proved_before  # the proofs alone, not a refutation's rounds
