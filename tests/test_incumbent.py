@@ -140,8 +140,8 @@ def test_the_lower_bound_holds_below_the_scan_design_and_closes_near_it(ridge):
 
 def test_the_margin_continuation_ends_on_the_ridge(ridge):
     """At the default 0.02 dB margin the cold solve stops 0.03 dB above the scan's edge design; re-solved with the
-    margins shrunk (0.002 dB, then the certificate's tolerance), it ends within 0.01 dB of it, certified, and
-    states the smaller margin it used."""
+    margin shrunk (0.002 dB) and polished (:mod:`qftopt.synth.polish`), it ends within 0.01 dB of it, certified,
+    and states the smaller margin it used."""
     from qftopt.studies.designfile import solution_dict
     from qftopt.synth.exchange import MARGIN_DB
 

@@ -3,12 +3,12 @@
 The exchange loop's NLP holds every constraint MARGIN_DB (0.02 dB) to spare, and a tracking constraint at most
 5 % of the window between its bounds, so that the dense certificate, which has no margin, passes between
 working points. On a narrow feasible ridge those margins decide where the design ends. From a certified
-design, the loop is resumed (its working set, screen plants and multipliers) at each level of LEVELS in turn,
-the margins shrunk tenfold; a level's design is kept only if
-it passes the screen and the sampled certificate and is better than the level before (:func:`.incumbent.rank`),
-and the continuation stops at the first level not kept. The caller proves the levels kept from the largest
-margin down (at a tracking margin of 1e-8 dB the interval proof may not close) and keeps a smaller margin's
-design only if it stands, is better, and is proved unless the one before was not (:mod:`.solve`).
+design, the loop is resumed (its working set, screen plants and multipliers) at each level of LEVELS in turn
+(the margins shrunk tenfold); a level's design is kept only if it passes the screen and the sampled certificate
+and is better than the level before (:func:`.incumbent.rank`), and the continuation stops at the first level not
+kept. The feasible polish (:mod:`.polish`) then goes on from the best level kept. The caller proves the levels
+kept from the largest margin down (at a vanishing margin the interval proof may not close) and keeps a smaller
+margin's design only if it stands, is better, and is proved unless the one before was not (:mod:`.solve`).
 """
 
 from __future__ import annotations
