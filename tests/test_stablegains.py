@@ -71,3 +71,21 @@ def test_unstable_gains_agree_with_the_closed_loop_poles_on_a_dense_gain_grid(wr
         assert not np.any(wrong), (i, g_db[wrong][:5])
         checked += int(np.sum(~near))
     assert checked > 0.9 * X.shape[0] * g_db.size
+
+
+def test_no_shapes_have_no_unstable_gains():
+    """A reduced structure's stage where no shape clears the bounds tests none (two_mass_servo's cold solve raised
+    ``max() arg is an empty sequence`` there before)."""
+    from pathlib import Path
+
+    from qftopt.synth import nyquist
+
+    problem = pb.load(Path(__file__).resolve().parents[1] / "problems" / "unstable_family.toml")
+    layout = Layout.of(problem.controller, problem.prefilter)
+    family = fam.build(problem, problem.grid.parameter_points)
+    # the segment pole test (no crossing rule: an open-loop unstable plant) is the path that failed
+    assert not nyquist.applies(family, problem.controller.integrators, float(problem.grid.check[0]))
+    lo, hi = stablegains.unstable_gains(problem, layout, family, np.zeros((0, layout.controller.size)))
+    assert lo.shape[0] == 0 and hi.shape[0] == 0
+    one = stablegains.unstable_gains(problem, layout, family, np.zeros((1, layout.controller.size)))
+    assert one[0].shape[0] == 1  # and one shape still gets its row
