@@ -87,3 +87,31 @@ def test_the_exchange_loop_screens_in_focus_between_full_screens_and_converges_o
     x = result.x[: layout.size]
     for kind in ("stability", "sensitivity"):
         assert _brute_force(problem, layout, screen, x, kind).max() <= 1e-9
+
+
+def test_appended_plants_go_into_spare_rows_and_views_made_before_keep_their_values(ex2):
+    """The plants the exchange loop appends are written below the stored rows (no copy of the whole store, which the
+    certificate's view would keep alive twice); their responses and phases are those of the same plants already in
+    the family (numpy.unwrap for the phase), a truncation and a new append leave a view made before unchanged, and an
+    append larger than the spare rows still gives the right values."""
+    from qftopt.qft import dense
+    from qftopt.synth.frequencies import subset
+
+    problem, _, _, _ = ex2
+    screen = Screen(problem, fam.build(problem, problem.grid.check_parameter_points), np.asarray(problem.grid.check))
+    size = screen.family.size
+    view = screen.check_grid(screen.w[::2], size)
+    kept = view.block(np.arange(size))[0].copy()
+    P0 = screen.P
+    for rows in (np.array([3, 7, 9]), np.array([11, 2])):
+        screen.truncate(size)
+        got = screen.add_plants(subset(screen.family, rows))
+        assert np.array_equal(got, np.arange(size, size + rows.size))
+        assert np.shares_memory(screen.P, P0)  # in place
+        assert np.array_equal(screen.P[got], screen.P[rows])
+        assert np.allclose(screen.phase_ph[got], np.unwrap(np.angle(screen.P[rows] * screen.H), axis=1), atol=1e-12)
+    assert np.array_equal(view.block(np.arange(size))[0], kept)
+    many = np.arange(dense.SPARE_ROWS + 5) % size
+    got = screen.add_plants(subset(screen.family, many))
+    assert np.array_equal(screen.P[got], screen.P[many])
+    assert np.array_equal(view.block(np.arange(size))[0], kept)

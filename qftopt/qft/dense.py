@@ -23,6 +23,27 @@ from . import specs as sp
 from .family import PlantFamily
 
 CHUNK = 128  # plants per block: a block's complex temporaries (CHUNK x 4000 x 16 B = 8 MB) stay near the cache
+# rows kept free below a store's responses for the plants the exchange loop appends (the box search's, the proof's
+# counterexamples: tens per solve). Without them each append copied the whole array while the certificate's view
+# kept the old one alive: the pump's margin continuation held 2 x 190 MB of responses and phases
+SPARE_ROWS = 256
+
+
+def extend(a: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """``a`` with the rows ``new`` appended: written in place into the spare rows of the array whose leading rows
+    ``a`` is, when they fit and ``a`` is writeable, else copied with SPARE_ROWS rows to spare. A view of that array's leading rows that
+    is longer than ``a`` (taken before ``a`` was cut shorter) sees the new rows: a store is cut back only to a size
+    no view outlives (:meth:`Responses.truncate`)."""
+    n, m = a.shape[0], new.shape[0]
+    base = a.base
+    if (a.flags.writeable and isinstance(base, np.ndarray) and base.flags.c_contiguous and base.dtype == a.dtype
+            and base.shape[1:] == a.shape[1:] and base.shape[0] >= n + m
+            and base.__array_interface__["data"][0] == a.__array_interface__["data"][0]):
+        base[n : n + m] = new
+        return base[: n + m]
+    out = np.empty((n + m + SPARE_ROWS, *a.shape[1:]), dtype=a.dtype)
+    out[:n], out[n : n + m] = a, new
+    return out[: n + m]
 
 
 @dataclasses.dataclass
@@ -43,8 +64,8 @@ class Responses:
         problem = family.problem
         if disturbance is None:
             disturbance = needs_disturbance(problem)
-        return cls(family, w, family.response(w), problem.sensor_response(w),
-                   family.response(w, "disturbance") if disturbance else None)
+        return cls(family, w, family.response(w, spare=SPARE_ROWS), problem.sensor_response(w),
+                   family.response(w, "disturbance", spare=SPARE_ROWS) if disturbance else None)
 
     def block(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """P and Pd of plants ``rows`` at ``w``: (n_rows, n_freq) each."""
@@ -62,18 +83,24 @@ class Responses:
         n = self.P.shape[0] if size is None else size
         family = self.family if n == self.family.size else _first(self.family, n)
         cols = j if self.cols is None else self.cols[j]
-        return Responses(family, w, self.P[:n], self.H[j], None if self.Pd is None else self.Pd[:n], cols)
+        P, Pd = self.P[:n], None if self.Pd is None else self.Pd[:n]
+        for a in (P, Pd) if Pd is not None else (P,):
+            a.flags.writeable = False  # a view: appending to it must not write into this store's rows (:func:`extend`)
+        return Responses(family, w, P, self.H[j], Pd, cols)
 
     def append(self, new: PlantFamily, family: PlantFamily) -> None:
         """Add the responses of the plants ``new``; ``family`` is the joined family (old rows first).
 
-        Views made by :meth:`columns` before keep the arrays they were made of."""
-        self.P = np.vstack([self.P, new.response(self.w)])
+        The rows go into the spare rows below P (:func:`extend`): views made by :meth:`columns` before keep
+        their own rows."""
+        self.P = extend(self.P, new.response(self.w))
         if self.Pd is not None:
-            self.Pd = np.vstack([self.Pd, new.response(self.w, "disturbance")])
+            self.Pd = extend(self.Pd, new.response(self.w, "disturbance"))
         self.family = family
 
     def truncate(self, size: int, family: PlantFamily) -> None:
+        """Keep the first ``size`` plants (``family``); their rows stay in place, the rows after them are spare
+        again, so ``size`` is never below that of a view still in use that was made by :meth:`columns`."""
         self.P = self.P[:size]
         self.Pd = None if self.Pd is None else self.Pd[:size]
         self.family = family

@@ -70,7 +70,7 @@ class PlantFamily:
         out.update({k: (v[rows][:, None] if column else v[rows]) for k, v in self.values.items()})
         return out
 
-    def response(self, w, which: str = "tf", rows: np.ndarray | None = None) -> np.ndarray:
+    def response(self, w, which: str = "tf", rows: np.ndarray | None = None, spare: int = 0) -> np.ndarray:
         """Frequency responses, shape (n_rows, n_freq), complex.
 
         Parameters
@@ -78,10 +78,12 @@ class PlantFamily:
         w : frequencies, rad/s, shape (n_freq,).
         which : "tf" for P, "disturbance" for Pd.
         rows : subset of rows (all by default).
+        spare : the result is the leading rows of an array with this many rows more, unset, for plants appended
+            later without a copy (:func:`qftopt.qft.dense.extend`).
         """
         w = np.atleast_1d(np.asarray(w, dtype=float))[None, :]
         rows = np.arange(self.size) if rows is None else np.asarray(rows)
-        out = np.empty((rows.size, w.shape[1]), dtype=complex)
+        out = np.empty((rows.size + spare, w.shape[1]), dtype=complex)[: rows.size]
         for k, model in enumerate(self.problem.plants):
             sel = np.nonzero(self.model[rows] == k)[0]
             if sel.size == 0:

@@ -110,7 +110,7 @@ class Screen:
         """The unwrapped phase of P H along frequency, in blocks of rows (the temporaries of unwrap on the whole
         family would take several times the store's memory): :func:`numpy.unwrap`'s rule, each step between
         neighbouring frequencies brought within pi, with a third of its temporaries (half its time)."""
-        out = np.empty(P.shape)
+        out = np.empty((P.shape[0] + dense.SPARE_ROWS, P.shape[1]))[: P.shape[0]]  # room to extend
         for start in range(0, P.shape[0], CHUNK):
             ph = np.angle(P[start : start + CHUNK] * self.H)
             step = np.diff(ph, axis=1)
@@ -133,7 +133,7 @@ class Screen:
         rows = np.arange(self.family.size, self.family.size + new.size)
         self.family = dataclasses.replace(join(self.problem, [self.family, new]), nominal=self.family.nominal)
         self.store.append(new, self.family)
-        self.phase_ph = np.vstack([self.phase_ph, self._phase(self.P[rows])])
+        self.phase_ph = dense.extend(self.phase_ph, self._phase(self.P[rows]))
         return rows
 
     def truncate(self, size: int) -> None:
