@@ -193,15 +193,21 @@ def command_seconds(argv: list[str]) -> tuple[float, float]:
 
 
 def solve_phases(name: str) -> list[tuple[str, float]]:
-    """The phases of ``qftopt solve`` at default flags, as the solver reports them, and the commands' wall times."""
-    from qftopt.synth import solve
+    """The phases of ``qftopt solve`` at default flags (the reduced structures, the proof and the bound), as the
+    solver reports them."""
+    from qftopt.api import solve
 
     problem = pb.load(ROOT / "problems" / f"{name}.toml")
     sol = solve(problem)
-    rows = [("solve: setup (family, screen, global stage)", sol.timings["setup"]),
-            ("solve: search (all starts, --jobs 2)", sol.timings["search"]),
-            ("solve: certificate of the winner", sol.timings.get("certify", float("nan"))),
-            ("solve: interval proof", sol.timings.get("prove", float("nan")))]
+    t = sol.timings
+    rows = [("solve: setup (family, screen, global stage)", t["setup"]),
+            ("  of which the reduced structures", t.get("reduced", 0.0)),
+            ("solve: search (all starts, --jobs 2)", t["search"]),
+            ("solve: margin continuation", t.get("margins", 0.0)),
+            ("solve: certificate of the winner", t.get("certify", float("nan"))),
+            ("solve: interval proof", t.get("prove", float("nan"))),
+            ("solve: lower bound", t.get("bound", 0.0)),
+            ("solve: total", t["total"])]
     rounds = [r for st in sol.starts for r in st.rounds]
     if rounds:
         rows += [(f"solve: NLP per round (mean of {len(rounds)})", statistics.mean(r.nlp_seconds for r in rounds)),

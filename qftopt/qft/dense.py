@@ -151,6 +151,8 @@ def spec_rows(problem, family: PlantFamily, w: np.ndarray, G: np.ndarray, F: np.
         raise ValueError("spec_rows: the store holds another frequency grid")
     H = problem.sensor_response(w) if store is None else store.H
     pd = needs_disturbance(problem)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        bounds = [sp.spec_bounds(spec, w, problem.constants) for spec in problem.specs]  # once, not per block
     for start in range(0, rows.size, CHUNK):
         sel = rows[start : start + CHUNK]
         if store is not None:
@@ -162,7 +164,7 @@ def spec_rows(problem, family: PlantFamily, w: np.ndarray, G: np.ndarray, F: np.
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 value = sp.closed_loop(spec.kind, loop)
             row_max[k, start : start + sel.size], row_arg[k, start : start + sel.size] = sp.worst_violation(
-                spec, value, w, problem.constants, regions)
+                spec, value, w, problem.constants, regions, bounds[k])
         if progress:
             progress(f"checked {start + sel.size}/{rows.size} plants")
     return row_max, row_arg

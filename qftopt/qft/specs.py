@@ -57,24 +57,25 @@ def closed_loop(kind: str, loop: Loop):
 
 
 def worst_violation(spec: Spec, value: np.ndarray, w: np.ndarray, constants,
-                    regions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    regions: np.ndarray | None = None, bounds: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Row maximum and its column of :func:`violation` (a nan, a pole on the axis, counts as +inf), without
     forming the dB array: the tracking excess is 20 log10 max(|f|/|T_U|, |T_L|/|f|), and the log is monotone,
     so it is taken of the row maxima only. For the dense screen and the certificate's grid scan.
 
     With ``regions`` (the first column of each of n_regions groups of consecutive columns, increasing from 0)
-    the maximum of each row in each group: both outputs then have shape (n_rows, n_regions).
+    the maximum of each row in each group: both outputs then have shape (n_rows, n_regions). ``bounds``:
+    :func:`spec_bounds` at ``w`` when already evaluated (a caller that checks many blocks of plants).
     """
     mag = np.abs(value)
     band = applies(spec, w)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        up, lo = spec_bounds(spec, w, constants) if bounds is None else bounds
         if spec.kind == "tracking":
-            up, lo = tracking_bounds(spec, w, constants)
             r = np.maximum(mag / up, lo / mag)  # nan propagates through maximum
             if not band.all():
                 r = np.where(band, r, 0.0)
         else:
-            r = mag / bound_magnitude(spec, w, constants) - 1.0
+            r = mag / up - 1.0
             if not band.all():
                 r = np.where(band, r, -np.inf)
         if regions is None:
@@ -98,6 +99,13 @@ def applies(spec: Spec, w: np.ndarray) -> np.ndarray:
 def bound_magnitude(spec: Spec, w: np.ndarray, constants) -> np.ndarray:
     """|bound(jw)| for magnitude specs, shape of ``w``."""
     return np.abs(ex.freqresp(spec.bound, w, constants))
+
+
+def spec_bounds(spec: Spec, w: np.ndarray, constants) -> tuple[np.ndarray, np.ndarray | None]:
+    """(|T_U(jw)|, |T_L(jw)|) of a tracking spec, (|bound(jw)|, None) of a magnitude spec."""
+    if spec.kind == "tracking":
+        return tracking_bounds(spec, w, constants)
+    return bound_magnitude(spec, w, constants), None
 
 
 def tracking_bounds(spec: Spec, w: np.ndarray, constants) -> tuple[np.ndarray, np.ndarray]:

@@ -134,8 +134,6 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     """
     t0 = time.perf_counter()
     layout = Layout.of(problem.controller, problem.prefilter)
-    family = fam.build(problem, problem.grid.check_parameter_points)
-    screen = Screen(problem, family, screen_frequencies(problem))
     ref_point = reference_point(problem, layout)
     x_ref = ref_point if problem.objective.minimize == "nearest_reference" else None
     if problem.objective.minimize == "nearest_reference" and x_ref is None:
@@ -149,6 +147,9 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         if got is not None:
             (x_init, init_margin), extra = got, 1
         t_reduced = time.perf_counter() - t1
+    # after the reduced structures' solves, which build a screen of the same family: not two at once in memory
+    family = fam.build(problem, problem.grid.check_parameter_points)
+    screen = Screen(problem, family, screen_frequencies(problem))
     x0, stage = initial_points(problem, layout, screen, max(1, starts) + extra, seed, x_ref=ref_point,
                                progress=progress, initial=x_init, jobs=jobs)
     t_setup = time.perf_counter() - t0
