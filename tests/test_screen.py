@@ -115,3 +115,20 @@ def test_appended_plants_go_into_spare_rows_and_views_made_before_keep_their_val
     got = screen.add_plants(subset(screen.family, many))
     assert np.array_equal(screen.P[got], screen.P[many])
     assert np.array_equal(view.block(np.arange(size))[0], kept)
+
+
+def test_nyquist_excess_matches_the_condition_evaluated_directly(ex2):
+    """log |G P H|^2 against A softplus(beta (phase + pi - v0)) - g0, typed here from the complex product, at every
+    point where log |L|^2 exceeds -g0 (the others cannot fail), on the whole screen and on a region."""
+    from qftopt.synth import nyquist as ny
+
+    _, layout, screen, x = ex2
+    L = layout.controller.evaluate(x, 1j * screen.w)[None, :] * screen.P * screen.H[None, :]
+    log_l2 = np.log(np.abs(L) ** 2)
+    v = screen.phase_ph + np.broadcast_to(layout.controller.phase(x, screen.w), screen.w.shape)[None, :] + np.pi
+    ref = np.where(log_l2 > -ny.G0, log_l2 - (ny.A * np.logaddexp(0.0, ny.BETA * (v - ny.V0)) - ny.G0), -np.inf)
+    got = screen.nyquist_excess(layout, x)
+    assert np.allclose(got.max, ref.max(axis=1), rtol=0, atol=1e-9)
+    rows, cols = np.array([0, 3, 40]), np.arange(200, 1800, 3)
+    part = screen.nyquist_excess(layout, x, Region(rows, cols))
+    assert np.allclose(part.max[rows], ref[rows][:, cols].max(axis=1), rtol=0, atol=1e-9)

@@ -105,6 +105,7 @@ class Screen:
         self.problem, self.family, self.w = problem, family, np.asarray(w, dtype=float)
         self.store = dense.Responses.of(family, self.w)  # P, Pd and H on the screen grid, kept for every design
         self.phase_ph = self._phase(self.P)  # continuous along frequency
+        self.log_ph2 = self._log_ph2(self.P)  # log |P H|^2: the Nyquist condition's design-independent part
 
     def _phase(self, P: np.ndarray) -> np.ndarray:
         """The unwrapped phase of P H along frequency, in blocks of rows (the temporaries of unwrap on the whole
@@ -121,6 +122,15 @@ class Screen:
             block[:, 1:] += ph[:, :1]
         return out
 
+    def _log_ph2(self, P: np.ndarray) -> np.ndarray:
+        """log |P H|^2 (the leading rows of an array with room to extend)."""
+        out = np.empty((P.shape[0] + dense.SPARE_ROWS, P.shape[1]))[: P.shape[0]]
+        for start in range(0, P.shape[0], CHUNK):
+            ph = P[start : start + CHUNK] * self.H
+            with np.errstate(divide="ignore"):
+                np.log(ph.real**2 + ph.imag**2, out=out[start : start + CHUNK])
+        return out
+
     P = property(lambda self: self.store.P)
     Pd = property(lambda self: self.store.Pd)
     H = property(lambda self: self.store.H)
@@ -134,6 +144,7 @@ class Screen:
         self.family = dataclasses.replace(join(self.problem, [self.family, new]), nominal=self.family.nominal)
         self.store.append(new, self.family)
         self.phase_ph = dense.extend(self.phase_ph, self._phase(self.P[rows]))
+        self.log_ph2 = dense.extend(self.log_ph2, self._log_ph2(self.P[rows]))
         return rows
 
     def truncate(self, size: int) -> None:
@@ -141,6 +152,7 @@ class Screen:
         self.family = dataclasses.replace(subset(self.family, np.arange(size)), nominal=self.family.nominal)
         self.store.truncate(size, self.family)
         self.phase_ph = self.phase_ph[:size]
+        self.log_ph2 = self.log_ph2[:size]
 
     def check_grid(self, w: np.ndarray, size: int) -> dense.Responses:
         """The stored responses of the first ``size`` plants on the check grid ``w`` (a sub-grid of the screen's),
@@ -162,20 +174,20 @@ class Screen:
         """
         rows, cols = self._region(region)
         w = self.w[cols]
-        GH = layout.controller.evaluate(x, 1j * w) * self.H[cols]
+        with np.errstate(divide="ignore"):
+            log_g2 = np.broadcast_to(np.log(np.abs(layout.controller.evaluate(x, 1j * w)) ** 2), w.shape)
         g_phase = np.broadcast_to(layout.controller.phase(x, w) + np.pi, w.shape)  # per frequency (a constant G: 0)
         mx, arg = np.empty(rows.size), np.empty(rows.size, dtype=int)
         for start in range(0, rows.size, CHUNK):  # blocks of rows stay in cache
             sl = slice(start, start + CHUNK)
             sel = rows[sl] if region is not None else sl
-            P, ph = (self.P[sel], self.phase_ph[sel]) if region is None else (self.P[sel][:, cols],
-                                                                              self.phase_ph[sel][:, cols])
-            with np.errstate(all="ignore"):
-                L = P * GH
-                log_l2 = np.log(L.real**2 + L.imag**2 + 1e-300)
+            l2, ph = (self.log_ph2[sel], self.phase_ph[sel]) if region is None else (self.log_ph2[sel][:, cols],
+                                                                                     self.phase_ph[sel][:, cols])
+            with np.errstate(invalid="ignore"):
+                log_l2 = l2 + log_g2  # log |L|^2 without a complex product or a logarithm per point
             out = np.full(log_l2.shape, -np.inf)
             near = log_l2 > -nyquist.G0
-            out[near] = nyquist.excess(log_l2[near], (ph + g_phase)[near])
+            out[near] = nyquist.excess(log_l2[near], np.broadcast_to(g_phase, ph.shape)[near] + ph[near])
             mx[sl], arg[sl] = out.max(axis=1), np.argmax(out, axis=1)
         return self._worst(region, [mx], [arg])[0]
 
