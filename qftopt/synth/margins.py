@@ -22,19 +22,25 @@ import numpy as np
 from ..lti.design import Design
 from ..problem.model import Problem
 from ..verify.sampled import TOLERANCE, Report
-from . import exchange
+from . import exchange, nlp
 from . import incumbent as inc
 from .screen import Screen
 from .structure import Layout
 
 CERTIFICATE_DB = float(20 * np.log10(1 + TOLERANCE))  # the sampled certificate's tolerance on a magnitude spec, in dB
 LEVELS = (exchange.Margin(0.002, 0.005), exchange.Margin(CERTIFICATE_DB, 0.0005))  # after the default's
+# A level whose margin (log-squared units) is not above IPOPT's relaxation of the constraint bounds is not tried: a
+# working pair may stay violated by up to the relaxation, the screen finds it again each round, and the loop ends
+# "not screened" (the certificate's tolerance is 2e-9 against the relaxation's 1e-8: the pump's loop went 8 rounds
+# at +3.5e-8 dB; in 14 solves of the bundled problems it was never kept). With the relaxation off, dc_motor's and
+# the tests' ridge's last levels were kept, 0.017 and 0.003 dB lower, after 8-10 rounds.
+NOT_TRIED = "not tried (below the NLP's bound relaxation)"
 
 
 @dataclass
 class Level:
     """One level of the continuation: its margin, the exchange loop's result and, when kept, design and
-    certificate. ``status``: "kept", "not screened", "certificate failed" or "not better"."""
+    certificate. ``status``: "kept", "not screened", "certificate failed", "not better" or NOT_TRIED."""
 
     margin: exchange.Margin
     status: str
@@ -63,6 +69,12 @@ def continuation(problem: Problem, layout: Layout, screen: Screen, r: exchange.S
     for margin in LEVELS:
         if last.margin is not None and margin.db >= last.margin.db and margin.share >= last.margin.share:
             continue
+        if margin.log2 <= nlp.BOUND_RELAX:
+            out.append(Level(margin, NOT_TRIED, float(last.objective), 0.0))
+            if progress:
+                progress(f"margin {margin.db:.2g} dB: not tried ({margin.log2:.2g} in the NLP's log-squared units, "
+                         f"IPOPT relaxes the bounds by {nlp.BOUND_RELAX:g})")
+            break
         t0 = time.perf_counter()
         got = exchange.resume(problem, layout, screen, last, [], x_ref, progress, margin=margin)
         level = Level(margin, "not screened", float(got.objective), 0.0, got)

@@ -65,6 +65,9 @@ WARM_START = {
     "ipopt.warm_start_slack_bound_push": 1e-6,
     "ipopt.warm_start_mult_bound_push": 1e-6,
 }
+# IPOPT relaxes each constraint bound by this factor (times max(1, |bound|); its default, stated here because the
+# margin continuation depends on it: a margin below it cannot be held at the working pairs, :mod:`.margins`)
+BOUND_RELAX = 1e-8
 IPOPT_OPTIONS = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
@@ -75,6 +78,7 @@ IPOPT_OPTIONS = {
     "ipopt.acceptable_iter": 5,
     "ipopt.mu_strategy": "adaptive",
     "ipopt.constr_viol_tol": 1e-7,
+    "ipopt.bound_relax_factor": BOUND_RELAX,
     "ipopt.hessian_approximation": "limited-memory",
     # AMD ordering of the KKT system (a few variables against thousands of constraints): the automatic choice
     # (which behaves like QAMD here) spent 2.6x the CPU time in MUMPS for the same iterates (the pump's round:
