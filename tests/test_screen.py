@@ -87,3 +87,48 @@ def test_the_exchange_loop_screens_in_focus_between_full_screens_and_converges_o
     x = result.x[: layout.size]
     for kind in ("stability", "sensitivity"):
         assert _brute_force(problem, layout, screen, x, kind).max() <= 1e-9
+
+
+def test_appended_plants_go_into_spare_rows_and_views_made_before_keep_their_values(ex2):
+    """The plants the exchange loop appends are written below the stored rows (no copy of the whole store, which the
+    certificate's view would keep alive twice); their responses and phases are those of the same plants already in
+    the family (numpy.unwrap for the phase), a truncation and a new append leave a view made before unchanged, and an
+    append larger than the spare rows still gives the right values."""
+    from qftopt.qft import dense
+    from qftopt.synth.frequencies import subset
+
+    problem, _, _, _ = ex2
+    screen = Screen(problem, fam.build(problem, problem.grid.check_parameter_points), np.asarray(problem.grid.check))
+    size = screen.family.size
+    view = screen.check_grid(screen.w[::2], size)
+    kept = view.block(np.arange(size))[0].copy()
+    P0 = screen.P
+    for rows in (np.array([3, 7, 9]), np.array([11, 2])):
+        screen.truncate(size)
+        got = screen.add_plants(subset(screen.family, rows))
+        assert np.array_equal(got, np.arange(size, size + rows.size))
+        assert np.shares_memory(screen.P, P0)  # in place
+        assert np.array_equal(screen.P[got], screen.P[rows])
+        assert np.allclose(screen.phase_ph[got], np.unwrap(np.angle(screen.P[rows] * screen.H), axis=1), atol=1e-12)
+    assert np.array_equal(view.block(np.arange(size))[0], kept)
+    many = np.arange(dense.SPARE_ROWS + 5) % size
+    got = screen.add_plants(subset(screen.family, many))
+    assert np.array_equal(screen.P[got], screen.P[many])
+    assert np.array_equal(view.block(np.arange(size))[0], kept)
+
+
+def test_nyquist_excess_matches_the_condition_evaluated_directly(ex2):
+    """log |G P H|^2 against A softplus(beta (phase + pi - v0)) - g0, typed here from the complex product, at every
+    point where log |L|^2 exceeds -g0 (the others cannot fail), on the whole screen and on a region."""
+    from qftopt.synth import nyquist as ny
+
+    _, layout, screen, x = ex2
+    L = layout.controller.evaluate(x, 1j * screen.w)[None, :] * screen.P * screen.H[None, :]
+    log_l2 = np.log(np.abs(L) ** 2)
+    v = screen.phase_ph + np.broadcast_to(layout.controller.phase(x, screen.w), screen.w.shape)[None, :] + np.pi
+    ref = np.where(log_l2 > -ny.G0, log_l2 - (ny.A * np.logaddexp(0.0, ny.BETA * (v - ny.V0)) - ny.G0), -np.inf)
+    got = screen.nyquist_excess(layout, x)
+    assert np.allclose(got.max, ref.max(axis=1), rtol=0, atol=1e-9)
+    rows, cols = np.array([0, 3, 40]), np.arange(200, 1800, 3)
+    part = screen.nyquist_excess(layout, x, Region(rows, cols))
+    assert np.allclose(part.max[rows], ref[rows][:, cols].max(axis=1), rtol=0, atol=1e-9)
