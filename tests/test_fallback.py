@@ -5,6 +5,8 @@ frequencies, the nominal loop, discretised bounds), so that the fallback alone i
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 
 import qftopt
@@ -13,7 +15,8 @@ from qftopt.synth import shaping
 
 TOO_TIGHT = {"name": "too_tight", "plants": [{"name": "P", "tf": "1/(s + 1)**3"}],
              "grid": {"design": [0.1, 1.0, 10.0], "check": {"min": 0.01, "max": 100, "points": 300}},
-             "specs": [{"kind": "sensitivity", "bound": 1.01}], "controller": {"integrators": 1, "real_poles": 1}}
+             "specs": [{"kind": "sensitivity", "bound": 0.4}, {"kind": "stability", "bound": 0.4}],
+             "controller": {"integrators": 1, "real_poles": 1}}
 
 
 def no_stage_start(monkeypatch) -> None:
@@ -22,8 +25,8 @@ def no_stage_start(monkeypatch) -> None:
 
 
 def test_with_no_start_from_the_stage_the_fallback_runs_and_names_the_binding_specs(monkeypatch):
-    """|S| <= 1.01 at every frequency is impossible for a loop of relative degree >= 2 (Bode's sensitivity
-    integral), so no start can converge: the loop ran (rounds, a finite excess at a frequency of the check band)."""
+    """|S| <= 0.4 and |T| <= 0.4 at one frequency are impossible for any loop (S + T = 1, so 1 <= |S| + |T|), so
+    no start can converge: the loop ran (rounds, a finite excess at a frequency of the check band)."""
     no_stage_start(monkeypatch)
     lines = []
     sol = qftopt.solve(pb.from_dict(TOO_TIGHT), starts=2, jobs=1, prove_time=None, bound_time=None,
@@ -32,4 +35,19 @@ def test_with_no_start_from_the_stage_the_fallback_runs_and_names_the_binding_sp
     assert "fallback starts" in sol.reason and any("fallback starts" in line for line in lines)
     assert sol.starts and all(r.rounds for r in sol.starts)  # the exchange loop ran from each start
     b = sol.binding[0]
-    assert b["spec"] == "sensitivity[0]" and 0.01 <= b["frequency"] <= 100 and b["excess"] > 0
+    assert b["spec"] in ("sensitivity[0]", "stability[1]") and 0.01 <= b["frequency"] <= 100 and b["excess"] > 0
+
+
+def test_the_reduced_structures_solves_take_no_fallback(monkeypatch):
+    """The reduced structures' solves only supply a start: with no stage start anywhere, the fallback runs once,
+    for the problem's own structure (one real zero and pole on the controller: one reduced structure)."""
+    no_stage_start(monkeypatch)
+    solve_module = importlib.import_module("qftopt.synth.solve")  # the module; qftopt.synth.solve is the function
+    calls = []
+    real = solve_module.fallback_points
+    monkeypatch.setattr(solve_module, "fallback_points", lambda problem, *a, **k: calls.append(
+        problem.controller.real_zeros) or real(problem, *a, **k))
+    problem = pb.from_dict({**TOO_TIGHT, "controller": {"integrators": 1, "real_zeros": 1, "real_poles": 2}})
+    sol = qftopt.solve(problem, starts=1, jobs=1, prove_time=None, bound_time=None)
+    assert sol.status == "not converged"
+    assert calls == [1]  # the full structure's, not the reduced one's (0 zeros)

@@ -4,7 +4,7 @@ A block with a real zero and a real pole contains the block with one of each few
 controller is the richer one's with the extra zero cancelling the extra pole (:func:`.start.embed`). Yet a
 cold solve of the richer structure may end worse (its global stage and exchange loop go elsewhere). So the
 structures one real zero and pole smaller (the controller's, then the prefilter's) are solved first, with the
-same starts and seed, no proof and no bound, and the best of their verified designs, embedded, is one more
+same starts and seed, no proof, no bound and no fallback starts, and the best of their verified designs, embedded, is one more
 start of the richer solve: the incumbent (:mod:`.incumbent`) makes it end at least as well as that design.
 """
 
@@ -48,7 +48,7 @@ def reduced_start(problem: Problem, layout: Layout, solve: Callable, starts: int
         say = None if progress is None else (lambda msg, tag=tag: progress(f"[{tag}] {msg}"))
         try:
             sol = solve(smaller, starts=starts, seed=seed, jobs=jobs, progress=say, prove_time=None,
-                        bound_time=None, reduced=False)
+                        bound_time=None, reduced=False, fallback=False)  # a start only: no fallback for it
         except ProblemError:
             continue
         x = design_point(layout, sol.design) if sol.ok else None

@@ -114,7 +114,8 @@ def _run_start(s: dict, i: int) -> exchange.StartResult:
 
 def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progress=None,
           initial: Design | None = None, prove_time: float | None = verdict.PROVE_TIME,
-          bound_time: float | None = None, reduced: bool = False, polish_time: float | None = None) -> Solution:
+          bound_time: float | None = None, reduced: bool = False, polish_time: float | None = None,
+          fallback: bool = True) -> Solution:
     """Synthesise a controller and prefilter for ``problem``, verify it and prove it.
 
     Parameters
@@ -141,6 +142,9 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
         after the margin continuation (a step that has begun ends, and the certificate follows). None or 0 (the
         default here, for the studies' many solves): no polish. :func:`qftopt.api.solve` and ``qftopt solve`` ask
         for ``polish.SECONDS``.
+    fallback : when the global stage finds no start, run the exchange loop from fallback starts
+        (:func:`.start.fallback_points`) before reporting "not converged". The reduced structures' solves, which
+        only supply a start, go without.
     """
     t0 = time.perf_counter()
     layout = Layout.of(problem.controller, problem.prefilter)
@@ -162,7 +166,7 @@ def solve(problem: Problem, starts: int = 4, seed: int = 0, jobs: int = 2, progr
     screen = Screen(problem, family, screen_frequencies(problem))
     x0, stage = initial_points(problem, layout, screen, max(1, starts) + extra, seed, x_ref=ref_point,
                                progress=progress, initial=x_init, jobs=jobs)
-    fallback = not x0  # the global stage's test is conservative (the design frequencies, a nominal loop and
+    fallback = fallback and not x0  # the global stage's test is conservative (the design frequencies, a nominal loop and
     # the QFT bounds' discretisation): the exchange loop still tries the controllers nearest to meeting the specs
     if fallback:
         x0 = fallback_points(problem, layout, screen, max(1, starts), seed)
