@@ -230,6 +230,14 @@ def test_bad_proof_budget(args, flag, write_problem, capsys):
     assert_bad(code, err, flag)
 
 
+@pytest.mark.parametrize("args, flag", [(["--polish-time", "0"], "--polish-time: must be a positive"),
+                                        (["--polish-time", "nan"], "--polish-time: must be a positive"),
+                                        (["--bound-time", "-1"], "--bound-time: must be a positive")])
+def test_bad_solve_budgets(args, flag, write_problem, capsys):
+    code, _, err = run(["solve", str(write_problem(GOOD)), *args], capsys)
+    assert_bad(code, err, flag)
+
+
 def test_exit_1_for_the_paper_design(pump_path, capsys):
     code, out, err = run(["check", str(pump_path), "--design", "reference", "--json"], capsys)
     assert code == 1 and err == ""

@@ -1,5 +1,5 @@
 """``qftopt solve PROBLEM [-o DESIGN.json] [--json] [--starts N] [--seed S] [--prove-time S | --no-prove]
-[--bound-time S | --no-bound] [--no-reduced]``.
+[--bound-time S | --no-bound] [--polish-time S | --no-polish] [--no-reduced]``.
 
 Synthesise, verify (dense grid and box search) and prove (interval branch and bound, within the budget; its
 counterexamples join the exchange loop), then bound the objective from below over the design's structure
@@ -39,6 +39,10 @@ def add_parser(sub):
                    help="seconds for the lower bound on the objective over the design's structure, and the gap "
                         f"(default {BOUND_TIME:g}; unfinished: the best node bound)")
     p.add_argument("--no-bound", action="store_true", help="skip the lower bound")
+    p.add_argument("--polish-time", type=float, default=POLISH_TIME, metavar="S",
+                   help="seconds for the feasible polish of each design that passes the sampled check: trust-region "
+                        f"steps kept only if the dense screen passes (default {POLISH_TIME:g})")
+    p.add_argument("--no-polish", action="store_true", help="skip the polish")
     p.add_argument("--no-reduced", action="store_true",
                    help="skip the solves of the structures with one real zero and pole fewer on a block, whose "
                         "design is one more start (a richer structure then may end worse than a smaller one)")
@@ -73,12 +77,15 @@ def run(args) -> int:
     if not (math.isfinite(args.bound_time) and args.bound_time > 0):
         raise ProblemError("--bound-time", f"must be a positive number of seconds, got {args.bound_time:g} "
                                            "(--no-bound skips the bound)")
+    if not (math.isfinite(args.polish_time) and args.polish_time > 0):
+        raise ProblemError("--polish-time", f"must be a positive number of seconds, got {args.polish_time:g} "
+                                            "(--no-polish skips the polish)")
     from ..synth import solve
 
     problem = _override_objective(pb.load(args.problem), args)
     sol = solve(problem, starts=args.starts, seed=args.seed, jobs=args.jobs, progress=_progress(args.quiet),
                 prove_time=budget, bound_time=None if args.no_bound else args.bound_time, reduced=not args.no_reduced,
-                polish_time=POLISH_TIME)
+                polish_time=None if args.no_polish else args.polish_time)
     data = solution_dict(problem, sol, args.starts, args.seed)
     if sol.ok:
         Path(args.output).write_text(dumps(data) + "\n", encoding="utf-8")
