@@ -24,7 +24,7 @@ from .stagework import StageWork
 from .structure import Block, Layout
 
 MIN_WIDTH_DB = 0.2  # dB: narrower gain intervals (and segments) are ignored
-SEGMENT_CHUNK = 128  # shapes per block of the segment pole test
+SEGMENT_BLOCK = 8192  # (loop, segment) pole tests per batched eigenvalue call: bounds its memory
 SHAPE_CHUNK = 256  # shapes per block of the whole computation (the 4096 shapes' loops at 600 frequencies
 # would take 0.3 GB of temporaries at once)
 ALL_ROWS = 100  # without the crossing rule, families up to this size have every loop pole-tested per segment
@@ -187,7 +187,7 @@ def _segments_unstable(problem: Problem, N: np.ndarray, D: np.ndarray, edges: np
                        axis=-1)
     shape, row, seg = np.nonzero(meets & (hi_seg > lo_seg))  # padding segments are empty
     maxre = np.full(test.shape, -np.inf)
-    step = SEGMENT_CHUNK * 64  # blocks of segments bound the memory of the batched roots
+    step = SEGMENT_BLOCK
     for s in range(0, shape.size, step):
         i, r, k = shape[s : s + step], row[s : s + step], seg[s : s + step]
         char = padd(D[i, r], 10.0 ** (test[i, r, k] / 20.0)[:, None] * N[i, r])
