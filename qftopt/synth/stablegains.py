@@ -144,17 +144,9 @@ def _exact_edges(N: np.ndarray, D: np.ndarray) -> np.ndarray:
 
 
 def _controller_coefficients(block: Block, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Numerators and denominators (ascending, (n, .)) of the shapes ``X``' controllers (:meth:`.Block.to_tf`'s
-    zeros, poles and gain, multiplied out for all shapes at once)."""
-    sl, st = block.slices(), block.structure
+    """Numerators and denominators (ascending, (n, .)) of the shapes ``X``' controllers: :meth:`.Block.roots`
+    and the gain, multiplied out for all shapes at once."""
     n = X.shape[0]
-
-    def roots(real: slice, pairs: slice, at_origin: int) -> np.ndarray:
-        v = X[:, pairs].reshape(n, -1, 2)
-        w, zeta = np.exp(v[..., 0]), v[..., 1]
-        im = w * np.sqrt(np.maximum(0.0, 1 - zeta**2))
-        return np.concatenate([-np.exp(X[:, real]), -zeta * w + 1j * im, -zeta * w - 1j * im,
-                               np.zeros((n, at_origin))], axis=1)
 
     def multiply_out(r: np.ndarray) -> np.ndarray:  # prod (s - r_j), ascending
         c = np.ones((n, 1), complex)
@@ -162,9 +154,8 @@ def _controller_coefficients(block: Block, X: np.ndarray) -> tuple[np.ndarray, n
             c = np.pad(c * -r[:, j : j + 1], ((0, 0), (0, 1))) + np.pad(c, ((0, 0), (1, 0)))
         return c.real
 
-    gain = np.exp(block.log_hf_gain(X.T))
-    return (gain[:, None] * multiply_out(roots(sl["zeros"], sl["czeros"], 0)),
-            multiply_out(roots(sl["poles"], sl["cpoles"], st.integrators)))
+    zeros, poles = block.roots(X)
+    return np.exp(block.log_hf_gain(X.T))[:, None] * multiply_out(zeros), multiply_out(poles)
 
 
 def _segments_unstable(problem: Problem, N: np.ndarray, D: np.ndarray, edges: np.ndarray,

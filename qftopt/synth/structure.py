@@ -141,17 +141,27 @@ class Block:
                 ph = ph + sign * atan2(2.0 * x[sl[name].start + 2 * j + 1] * r, 1.0 - r * r)
         return ph
 
+    def roots(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Zeros and poles (complex, (n, .)) of the designs ``X`` (n, variables; a layout's whole vectors too), in
+        :meth:`to_tf`'s order: the real zeros, then each zero pair (+, - imaginary part); the real poles, the
+        integrators' poles at 0, then each pole pair."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        sl, n = self.slices(), X.shape[0]
+
+        def pairs(name: str) -> np.ndarray:
+            v = X[:, sl[name]].reshape(n, -1, 2)
+            w, zeta = np.exp(v[..., 0]), v[..., 1]
+            im = w * np.sqrt(np.maximum(0.0, 1 - zeta**2))
+            return np.stack([-zeta * w + 1j * im, -zeta * w - 1j * im], axis=-1).reshape(n, -1)
+
+        zeros = np.concatenate([-np.exp(X[:, sl["zeros"]]), pairs("czeros")], axis=1)
+        poles = np.concatenate([-np.exp(X[:, sl["poles"]]), np.zeros((n, self.structure.integrators)),
+                                pairs("cpoles")], axis=1)
+        return zeros.astype(complex), poles.astype(complex)
+
     def to_tf(self, x: np.ndarray) -> TF:
-        sl, st = self.slices(), self.structure
-        zeros = list(-np.exp(x[sl["zeros"]]))
-        poles = list(-np.exp(x[sl["poles"]])) + [0.0] * st.integrators
-        for name, target in (("czeros", zeros), ("cpoles", poles)):
-            v = x[sl[name]].reshape(-1, 2)
-            for lw, zeta in v:
-                w = np.exp(lw)
-                im = w * np.sqrt(max(0.0, 1 - zeta**2))
-                target += [complex(-zeta * w, im), complex(-zeta * w, -im)]
-        return TF(np.asarray(zeros, complex), np.asarray(poles, complex), float(np.exp(self.log_hf_gain(x))))
+        zeros, poles = self.roots(x)
+        return TF(zeros[0], poles[0], float(np.exp(self.log_hf_gain(np.asarray(x, dtype=float)))))
 
     def from_tf(self, tf: TF, what: str) -> np.ndarray:
         """Variables of this block that give ``tf``; ProblemError if the structure differs."""
