@@ -64,7 +64,7 @@ def gain(design) -> float:
 
 def test_a_counterexample_of_the_proof_joins_the_working_set(monkeypatch):
     # a sampled check blind between grid points: no box search in the exchange loop, a grid-only certificate
-    monkeypatch.setattr(exchange, "_add_box_violators", lambda *args, **kw: 0)
+    monkeypatch.setattr(exchange, "add_box_violators", lambda *args, **kw: 0)
     monkeypatch.setattr(solve_module, "certify", functools.partial(sampled.certify, box=False))
     k_min, k_grid = least_gain(0.5), least_gain(A(0.5))
     assert k_grid < k_min and sensitivity_peak(k_grid, [0.5]) > 0.2  # the grid alone is fooled

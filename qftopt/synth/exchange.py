@@ -297,7 +297,7 @@ def run(problem: Problem, layout: Layout, screen: Screen, x0: np.ndarray, start:
                 if progress:
                     progress(f"start {start} round {index}: spread met; prefilter fitted (relative margin "
                              f"{fitted.margin:.3g}), tracking screened")
-            box_added = _add_box_violators(problem, screen, layout, xd, ws)
+            box_added = add_box_violators(problem, screen, layout, xd, ws)
             if not box_added:
                 return result("screened", [])
             added += box_added
@@ -392,7 +392,7 @@ def add_violators(problem, screen, layout, x, ws, excess, unstable) -> int:
     return added
 
 
-def _add_box_violators(problem, screen, layout, x, ws) -> int:
+def add_box_violators(problem, screen, layout, x, ws) -> int:
     """The exchange over the continuous parameter box: the local maxima of each spec's excess between
     grid points (:func:`qftopt.verify.boxsearch.box_worst`) that violate it join the screen and the working set."""
     from ..verify.boxsearch import box_worst, family_of

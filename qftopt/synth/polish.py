@@ -221,7 +221,7 @@ def polish(problem: Problem, layout: Layout, screen: Screen, r: exchange.StartRe
             ok = (max(e.worst for e in excess) <= 0 and unstable.size == 0 and (nyq is None or nyq.worst <= 0)
                   and all(not (e > 0).any() for _, _, e in peaks))
             # and the box between the grid's plants, as the exchange loop's last step: its violators join
-            box = exchange._add_box_violators(problem, screen, layout, xd, ws) if ok else 0
+            box = exchange.add_box_violators(problem, screen, layout, xd, ws) if ok else 0
             ok = ok and box == 0
             if ok:
                 x, value, multipliers = res.x, cand, Multipliers(keys, res)
